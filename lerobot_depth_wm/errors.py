@@ -1,0 +1,21 @@
+"""One exception type per layer; the CLI prints their message as `ERROR: ...` and exits 1."""
+
+
+class DepthWMError(Exception):
+    """Base class: an error a user can act on (the message says what was wrong, where, and the fix)."""
+
+
+class ConfigError(DepthWMError, ValueError):
+    """A configuration value or a dataset feature does not fit the policy."""
+
+
+class BatchError(DepthWMError, ValueError):
+    """A training or inference batch is malformed (missing key, wrong shape, NaN/inf)."""
+
+
+class CheckpointError(DepthWMError):
+    """A checkpoint is missing, foreign, pickled, or does not match the expected architecture."""
+
+
+class HubError(DepthWMError):
+    """A Hub push or pull failed (offline, unauthorised, missing repo or revision)."""
