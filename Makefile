@@ -1,0 +1,20 @@
+# The README's two commands. Each sets everything up first (idempotent, cached), then runs.
+.PHONY: setup demo demo-quick test test-quick bench
+
+setup:
+	@bash scripts/setup.sh
+
+demo: setup          ## the whole system on built-in data -> outputs/demo/report.md (~15 min on 2 CPU cores)
+	.venv/bin/depth-wm demo
+
+demo-quick: setup    ## 2-minute smoke run of the demo
+	.venv/bin/depth-wm demo --quick
+
+test: setup          ## the full test suite (what CI runs)
+	.venv/bin/python -m pytest
+
+test-quick: setup    ## skip end-to-end cases marked slow
+	.venv/bin/python -m pytest -m "not slow"
+
+bench: setup
+	.venv/bin/python benchmarks/bench_train.py

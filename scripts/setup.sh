@@ -1,0 +1,48 @@
+#!/usr/bin/env bash
+# Create (or refresh) the project's virtual environment in .venv with everything the demo and tests need.
+#
+# Idempotent: re-running is a no-op while pyproject.toml is unchanged. Needs Python >= 3.12 (LeRobot 0.6.1);
+# it takes `python3.12` from PATH or from pyenv. Downloads are cached in $PIP_CACHE_DIR (default
+# ~/.cache/pip), so a second clone installs the ~3 GB torch build from the cache instead of the network.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+VENV=${VENV:-.venv}
+export PIP_CACHE_DIR=${PIP_CACHE_DIR:-$HOME/.cache/pip}
+export PIP_DISABLE_PIP_VERSION_CHECK=1
+
+find_python() {
+    local candidate
+    for candidate in "${PYTHON:-}" python3.13 python3.12; do
+        [ -n "$candidate" ] || continue
+        if command -v "$candidate" >/dev/null 2>&1 && "$candidate" -c 'import sys; sys.exit(sys.version_info < (3, 12))' 2>/dev/null; then
+            command -v "$candidate"; return
+        fi
+    done
+    if command -v pyenv >/dev/null 2>&1; then
+        local version
+        version=$(pyenv versions --bare 2>/dev/null | grep -E '^3\.1[2-9](\.[0-9]+)?$' | sort -V | tail -n 1 || true)
+        if [ -n "$version" ]; then
+            echo "$(pyenv root)/versions/$version/bin/python3"; return
+        fi
+    fi
+    echo "ERROR: Python >= 3.12 not found (LeRobot 0.6.1 needs it). Install it (e.g. 'pyenv install 3.12')" \
+         "or point PYTHON=/path/to/python3.12 at one, then re-run $0." >&2
+    exit 1
+}
+
+if [ ! -x "$VENV/bin/python" ]; then
+    PY=$(find_python)
+    echo "Creating $VENV with $PY ($("$PY" --version))"
+    "$PY" -m venv "$VENV"
+fi
+
+stamp="$VENV/.installed-$(sha256sum pyproject.toml | cut -c1-16)"
+if [ ! -f "$stamp" ]; then
+    echo "Installing lerobot-depth-wm and its dependencies into $VENV (torch is ~3 GB the first time; cached after)"
+    "$VENV/bin/python" -m pip install --upgrade --quiet pip
+    "$VENV/bin/python" -m pip install --quiet --progress-bar off -e '.[dev]'
+    rm -f "$VENV"/.installed-*
+    touch "$stamp"
+fi
+echo "Environment ready: $VENV ($("$VENV/bin/python" --version))"
