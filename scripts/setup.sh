@@ -13,7 +13,7 @@ export PIP_DISABLE_PIP_VERSION_CHECK=1
 
 find_python() {
     local candidate
-    for candidate in "${PYTHON:-}" python3.13 python3.12; do
+    for candidate in "${PYTHON:-}" python3.12 python3.13; do
         [ -n "$candidate" ] || continue
         if command -v "$candidate" >/dev/null 2>&1 && "$candidate" -c 'import sys; sys.exit(sys.version_info < (3, 12))' 2>/dev/null; then
             command -v "$candidate"; return
@@ -21,7 +21,9 @@ find_python() {
     done
     if command -v pyenv >/dev/null 2>&1; then
         local version
-        version=$(pyenv versions --bare 2>/dev/null | grep -E '^3\.1[2-9](\.[0-9]+)?$' | sort -V | tail -n 1 || true)
+        # Prefer 3.12 (what LeRobot 0.6.1 is tested with), then any newer 3.x.
+        version=$(pyenv versions --bare 2>/dev/null | grep -E '^3\.12(\.[0-9]+)?$' | sort -V | tail -n 1 || true)
+        [ -n "$version" ] || version=$(pyenv versions --bare 2>/dev/null | grep -E '^3\.1[3-9](\.[0-9]+)?$' | sort -V | tail -n 1 || true)
         if [ -n "$version" ]; then
             echo "$(pyenv root)/versions/$version/bin/python3"; return
         fi
