@@ -11,23 +11,22 @@ VENV=${VENV:-.venv}
 export PIP_CACHE_DIR=${PIP_CACHE_DIR:-$HOME/.cache/pip}
 export PIP_DISABLE_PIP_VERSION_CHECK=1
 
+usable() { command -v "$1" >/dev/null 2>&1 && "$1" -c 'import sys; sys.exit(sys.version_info < (3, 12))' 2>/dev/null; }
+
+pyenv_python() {  # newest installed pyenv version matching $1 (a regex), as a path
+    command -v pyenv >/dev/null 2>&1 || return 0
+    local version
+    version=$(pyenv versions --bare 2>/dev/null | grep -E "$1" | sort -V | tail -n 1 || true)
+    [ -z "$version" ] || echo "$(pyenv root)/versions/$version/bin/python3"
+}
+
 find_python() {
+    # Prefer 3.12 (what LeRobot 0.6.1 is tested with), from PATH or pyenv, then any newer 3.x.
     local candidate
-    for candidate in "${PYTHON:-}" python3.12 python3.13; do
-        [ -n "$candidate" ] || continue
-        if command -v "$candidate" >/dev/null 2>&1 && "$candidate" -c 'import sys; sys.exit(sys.version_info < (3, 12))' 2>/dev/null; then
-            command -v "$candidate"; return
-        fi
+    for candidate in "${PYTHON:-}" python3.12 "$(pyenv_python '^3\.12(\.[0-9]+)?$')" \
+                     python3.13 "$(pyenv_python '^3\.1[3-9](\.[0-9]+)?$')"; do
+        if [ -n "$candidate" ] && usable "$candidate"; then command -v "$candidate"; return; fi
     done
-    if command -v pyenv >/dev/null 2>&1; then
-        local version
-        # Prefer 3.12 (what LeRobot 0.6.1 is tested with), then any newer 3.x.
-        version=$(pyenv versions --bare 2>/dev/null | grep -E '^3\.12(\.[0-9]+)?$' | sort -V | tail -n 1 || true)
-        [ -n "$version" ] || version=$(pyenv versions --bare 2>/dev/null | grep -E '^3\.1[3-9](\.[0-9]+)?$' | sort -V | tail -n 1 || true)
-        if [ -n "$version" ]; then
-            echo "$(pyenv root)/versions/$version/bin/python3"; return
-        fi
-    fi
     echo "ERROR: Python >= 3.12 not found (LeRobot 0.6.1 needs it). Install it (e.g. 'pyenv install 3.12')" \
          "or point PYTHON=/path/to/python3.12 at one, then re-run $0." >&2
     exit 1
