@@ -1,0 +1,85 @@
+"""SIGReg (LeWM, Balestriero & LeCun's LeJEPA): push latents toward an isotropic Gaussian.
+
+For M random unit directions u, the projections h = z . u of a batch are compared with N(0, 1) through the
+empirical characteristic function at K knots t in [0, t_max]:
+    err(t) = (mean_b cos(t h) - exp(-t^2 / 2))^2 + (mean_b sin(t h))^2
+    statistic = n * sum_k w_k err(t_k),  w = trapezoid weights on [0, t_max], doubled (even integrand),
+                                          times the window exp(-t^2 / 2)
+SIGReg = mean of the statistic over time steps and directions. Always float32.
+
+Distributed form: the per-direction means are all-reduced (sums and counts, with autograd) so every rank
+computes the statistic of the global batch, and every rank draws the same directions (seed + step).
+LeWM's released SIGReg is per-GPU; under DDP that is the statistic of a smaller batch.
+"""
+
+from __future__ import annotations
+
+import torch
+import torch.distributed as dist
+from torch import Tensor, nn
+
+
+def _distributed() -> bool:
+    return dist.is_available() and dist.is_initialized() and dist.get_world_size() > 1
+
+
+class SIGReg(nn.Module):
+    """SIGReg over latents (B, T, D), statistics per time step over the batch.
+
+    Args:
+        num_projections: M directions (1024), drawn fresh at every `step`.
+        num_knots: K quadrature knots (17).
+        t_max: Last knot (3.0).
+        seed: Base seed; step k draws directions with seed + k (identical on every rank).
+    """
+
+    def __init__(self, num_projections: int = 1024, num_knots: int = 17, t_max: float = 3.0, seed: int = 0):
+        super().__init__()
+        self.num_projections = num_projections
+        self.seed = seed
+        t = torch.linspace(0.0, t_max, num_knots)  # (K,)
+        dt = t_max / (num_knots - 1)
+        weights = torch.full((num_knots,), 2 * dt)
+        weights[0] = weights[-1] = dt
+        self.register_buffer("knots", t, persistent=False)
+        self.register_buffer("target", torch.exp(-t.square() / 2), persistent=False)  # ECF of N(0, 1)
+        self.register_buffer("weights", weights * torch.exp(-t.square() / 2), persistent=False)
+
+    def directions(self, dim: int, step: int, device: torch.device) -> Tensor:
+        """(D, M) unit columns from a generator seeded by (seed, step): the same on every rank."""
+        gen = torch.Generator().manual_seed(self.seed * 1_000_003 + int(step))
+        u = torch.randn(dim, self.num_projections, generator=gen)
+        return (u / u.norm(dim=0, keepdim=True)).to(device)
+
+    def forward(self, z: Tensor, mask: Tensor | None = None, step: int = 0, sync: bool | None = None) -> Tensor:
+        """
+        Args:
+            z: (B, T, D) latents (any dtype; computed in float32 with autocast off).
+            mask: (B, T) bool, True for real frames; padded frames do not enter the statistics.
+            step: Seeds the directions (the training step).
+            sync: All-reduce across ranks; default: when a process group with > 1 rank is initialised.
+        Returns:
+            Scalar SIGReg.
+        """
+        sync = _distributed() if sync is None else sync
+        with torch.autocast(device_type=z.device.type, enabled=False):
+            z = z.float()
+            B, T, D = z.shape
+            u = self.directions(D, step, z.device)  # (D, M)
+            th = (z @ u).unsqueeze(-1) * self.knots  # (B, T, M, K)
+            m = torch.ones(B, T, device=z.device) if mask is None else mask.float()
+            w = m[:, :, None, None]  # (B, T, 1, 1)
+            sums = torch.stack([(w * th.cos()).sum(0), (w * th.sin()).sum(0)])  # (2, T, M, K)
+            count = m.sum(0)  # (T,)
+            if sync:
+                from torch.distributed.nn.functional import all_reduce as all_reduce_with_grad
+
+                sums = all_reduce_with_grad(sums)  # backward all-reduces the gradients too
+                count = count.clone()
+                dist.all_reduce(count)
+            n = count.clamp_min(1.0)[:, None, None]  # (T, 1, 1)
+            cos_mean, sin_mean = sums[0] / n, sums[1] / n  # (T, M, K)
+            err = (cos_mean - self.target).square() + sin_mean.square()  # (T, M, K)
+            statistic = count[:, None] * (err @ self.weights)  # (T, M)
+            present = (count > 0).float()  # time steps with at least one real frame
+            return (statistic.mean(-1) * present).sum() / present.sum().clamp_min(1.0)

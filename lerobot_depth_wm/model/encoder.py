@@ -1,0 +1,124 @@
+"""Frame encoders: LeWM's ViT-Tiny trained from scratch, and a frozen DINOv2 reference.
+
+Both take float RGB in [0, 1], (n, 3, H, W), normalise with ImageNet mean/std inside the model, and return
+the CLS token of the last layer, (n, width). The projector maps `width` to the latent size.
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import Tensor, nn
+
+from lerobot_depth_wm.errors import ConfigError
+from lerobot_depth_wm.model.layers import Attention, Mlp
+
+IMAGENET_MEAN = (0.485, 0.456, 0.406)
+IMAGENET_STD = (0.229, 0.224, 0.225)
+
+
+class PixelNormalize(nn.Module):
+    """(x - ImageNet mean) / ImageNet std per channel; buffers are not saved (they are constants)."""
+
+    def __init__(self):
+        super().__init__()
+        self.register_buffer("mean", torch.tensor(IMAGENET_MEAN).view(1, 3, 1, 1), persistent=False)
+        self.register_buffer("std", torch.tensor(IMAGENET_STD).view(1, 3, 1, 1), persistent=False)
+
+    def forward(self, x: Tensor) -> Tensor:
+        return (x - self.mean.to(x.dtype)) / self.std.to(x.dtype)
+
+
+class ViTBlock(nn.Module):
+    """Pre-norm transformer block: x + attn(LN(x)), then x + mlp(LN(x))."""
+
+    def __init__(self, dim: int, num_heads: int, mlp_dim: int):
+        super().__init__()
+        self.norm1 = nn.LayerNorm(dim, eps=1e-6)
+        self.attn = Attention(dim, num_heads, dim // num_heads, qkv_bias=True)
+        self.norm2 = nn.LayerNorm(dim, eps=1e-6)
+        self.mlp = Mlp(dim, mlp_dim)
+
+    def forward(self, x: Tensor) -> Tensor:
+        x = x + self.attn(self.norm1(x))
+        return x + self.mlp(self.norm2(x))
+
+
+class ViTEncoder(nn.Module):
+    """ViT with a CLS token (ViT-Tiny/14 at the defaults: 256 patches + CLS, width 192, 12 x 3 heads).
+
+    Args:
+        image_size: Input side in pixels (must be divisible by `patch_size`).
+        patch_size: Patch side.
+        dim: Width (192).
+        depth: Blocks (12).
+        num_heads: Heads (3).
+        mlp_dim: MLP width (768).
+    """
+
+    def __init__(self, image_size: int, patch_size: int, dim: int, depth: int, num_heads: int, mlp_dim: int):
+        super().__init__()
+        self.image_size = image_size
+        self.out_dim = dim
+        num_patches = (image_size // patch_size) ** 2
+        self.pixel_norm = PixelNormalize()
+        self.patch_embed = nn.Conv2d(3, dim, kernel_size=patch_size, stride=patch_size)
+        self.cls_token = nn.Parameter(torch.zeros(1, 1, dim))
+        self.pos_embed = nn.Parameter(torch.zeros(1, num_patches + 1, dim))
+        self.blocks = nn.ModuleList(ViTBlock(dim, num_heads, mlp_dim) for _ in range(depth))
+        self.norm = nn.LayerNorm(dim, eps=1e-6)
+        self.init_weights()
+
+    def init_weights(self) -> None:
+        # General rule (ViT / timm): truncated normal 0.02 for linear weights and embeddings, zero biases.
+        for m in self.modules():
+            if isinstance(m, nn.Linear):
+                nn.init.trunc_normal_(m.weight, std=0.02)
+                if m.bias is not None:
+                    nn.init.zeros_(m.bias)
+        nn.init.trunc_normal_(self.pos_embed, std=0.02)
+        nn.init.trunc_normal_(self.cls_token, std=0.02)
+
+    def forward(self, images: Tensor) -> Tensor:
+        n = images.shape[0]
+        x = self.patch_embed(self.pixel_norm(images))  # (n, dim, H/p, W/p)
+        x = x.flatten(2).transpose(1, 2)  # (n, P, dim)
+        x = torch.cat([self.cls_token.expand(n, -1, -1).to(x.dtype), x], dim=1) + self.pos_embed.to(x.dtype)  # (n, 1+P, dim)
+        for block in self.blocks:
+            x = block(x)
+        return self.norm(x[:, 0])  # (n, dim): CLS token of the last layer
+
+
+class Dinov2Encoder(nn.Module):
+    """Frozen pretrained DINOv2 (transformers `Dinov2Model`), CLS token of the last layer (layer-normed).
+
+    The weights never train (`requires_grad=False`) and the module stays in eval mode; they are still saved
+    with the policy so a checkpoint loads without the original folder being present.
+    """
+
+    def __init__(self, path: str, image_size: int):
+        super().__init__()
+        try:
+            from transformers import Dinov2Model
+        except ImportError as err:  # pragma: no cover - depends on the environment
+            raise ConfigError(
+                "encoder_type='dinov2' needs `transformers`: pip install 'lerobot_policy_depth_wm[dinov2]'"
+            ) from err
+        try:
+            self.backbone = Dinov2Model.from_pretrained(path)
+        except OSError as err:
+            raise ConfigError(f"Cannot load DINOv2 from dinov2_path={path!r}: {err}") from err
+        self.image_size = image_size
+        self.out_dim = self.backbone.config.hidden_size
+        self.pixel_norm = PixelNormalize()
+        self.backbone.requires_grad_(False)
+        self.backbone.eval()
+
+    def train(self, mode: bool = True) -> Dinov2Encoder:
+        super().train(mode)
+        self.backbone.eval()  # frozen reference: no dropout, ever
+        return self
+
+    def forward(self, images: Tensor) -> Tensor:
+        with torch.no_grad():
+            out = self.backbone(pixel_values=self.pixel_norm(images))
+        return out.last_hidden_state[:, 0]  # (n, hidden): CLS after the final LayerNorm

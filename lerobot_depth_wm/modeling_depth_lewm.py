@@ -1,0 +1,348 @@
+"""DepthLewmPolicy: depth-regularized LeWorldModel as a LeRobot policy.
+
+Training (`forward`): encode all T = N + 1 frames of each clip in one batched call, predict frames 1..N
+from frames 0..N-1 and their action blocks (teacher-forced, causal), and minimise
+    L = MSE(pred, z[:, 1:]) + sigreg_weight * SIGReg(z) + depth_weight * (1 - cos(z, sg[f(depth)])).
+Inference (RGB only): encode / predict / rollout / surprise / action_blocks (docs/architecture.md), and
+`select_action`, which plans toward a goal image with CEM in latent space (receding horizon).
+
+References: LeWM (Maes, Le Lidec, Scieur, LeCun, Balestriero, arXiv:2603.19312); the seed paper (depth
+teacher, RepLinear) in shared/seed/.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from collections import deque
+from pathlib import Path
+
+import torch
+from safetensors import safe_open
+from safetensors.torch import load_model as load_model_as_safetensor
+from torch import Tensor
+
+from lerobot.configs import PreTrainedConfig
+from lerobot.policies.pretrained import PreTrainedPolicy
+from lerobot.utils.constants import ACTION, OBS_STATE
+from lerobot.utils.device_utils import resolve_safetensors_device
+
+from lerobot_depth_wm.configuration_depth_lewm import DepthLewmConfig
+from lerobot_depth_wm.errors import BatchError, CheckpointError
+from lerobot_depth_wm.losses import SIGReg, depth_alignment_loss, prediction_loss
+from lerobot_depth_wm.model.replinear import is_branch_key
+from lerobot_depth_wm.model.world_model import LeWorldModel
+from lerobot_depth_wm.planning import cem_plan
+
+WEIGHTS_NAME = "model.safetensors"
+PICKLED_SUFFIXES = (".bin", ".pt", ".pth", ".pkl", ".ckpt")
+
+
+def effective_rank(z: Tensor) -> Tensor:
+    """exp(entropy) of the normalised singular values of centred (n, D) latents: D = isotropic, 1 = collapsed."""
+    s = torch.linalg.svdvals(z - z.mean(0, keepdim=True))
+    p = s / s.sum().clamp_min(1e-12)
+    return torch.exp(-(p * torch.log(p.clamp_min(1e-12))).sum())
+
+
+class DepthLewmPolicy(PreTrainedPolicy):
+    """LeWM world model + depth teacher. See DepthLewmConfig for every constant."""
+
+    config_class = DepthLewmConfig
+    name = "depth_lewm"
+
+    def __init__(self, config: DepthLewmConfig, **kwargs):
+        # `make_policy` passes dataset_stats= and dataset_meta=: normalisation lives in the processors.
+        super().__init__(config)
+        config.validate_features()
+        self.config = config
+        self.model = LeWorldModel(config)
+        self.sigreg = SIGReg(config.sigreg_num_projections, config.sigreg_knots, config.sigreg_t_max, config.sigreg_seed)
+        # Optimizer updates done so far; seeds SIGReg's directions (same on every rank, continues on resume)
+        # and names the step in error messages.
+        self.register_buffer("train_step", torch.zeros((), dtype=torch.long))
+        self._goal: Tensor | None = None
+        self.reset()
+
+    # LeRobot hooks -------------------------------------------------------------------------------------
+    def get_optim_params(self) -> list[torch.nn.Parameter]:
+        return [p for p in self.parameters() if p.requires_grad]  # a frozen DINOv2 stays out
+
+    def reset(self) -> None:
+        """Clear the latent history and the action queue (call at every episode start; the goal stays)."""
+        N, f = self.config.history_size, self.config.frameskip
+        self._latents: deque[Tensor] = deque(maxlen=N)  # (B, D) each, one per model frame
+        self._executed: deque[Tensor] = deque(maxlen=max(1, (N - 1) * f))  # (B, A) raw actions executed
+        self._action_queue: deque[Tensor] = deque()  # (B, A) planned raw actions still to execute
+        self._env_step = 0
+
+    def push_model_to_hub(self, *args, **kwargs):
+        """Upload a MERGED copy (no RepLinear branches); lerobot-train calls this at the end of a run."""
+        from lerobot_depth_wm.hub import push_policy_from_training
+
+        return push_policy_from_training(self, *args, **kwargs)
+
+    # Inference API (tensors in, tensors out) -----------------------------------------------------------
+    def encode(self, images: Tensor) -> Tensor:
+        """(B, T, 3, H, W) float RGB in [0, 1] -> (B, T, D) projector outputs."""
+        return self.model.encode(images)
+
+    def predict(self, latents: Tensor, action_blocks: Tensor) -> Tensor:
+        """(B, N, D), (B, N, fA) -> (B, N, D): position i predicts latent i+1."""
+        return self.model.predict(latents, action_blocks)
+
+    def rollout(self, latents: Tensor, action_blocks: Tensor, horizon: int) -> Tensor:
+        """(B, N, D), (B, N + h - 1, fA) -> (B, h, D), autoregressive, keeping the last N latents as context."""
+        return self.model.rollout(latents, action_blocks, horizon)
+
+    def surprise(self, images: Tensor, action_blocks: Tensor) -> Tensor:
+        """(B, N+1, 3, H, W), (B, N, fA) -> (B,) mean squared error between predicted and encoded last frame."""
+        return self.model.surprise(images, action_blocks)
+
+    def action_blocks(self, actions: Tensor) -> Tensor:
+        """(B, N*f, A) normalised raw actions -> (B, N, f*A)."""
+        return self.model.action_blocks(actions)
+
+    # Training ------------------------------------------------------------------------------------------
+    def _require(self, batch: dict, key: str, fix: str) -> Tensor:
+        if key not in batch:
+            present = sorted(k for k in batch if isinstance(k, str) and not k.endswith("_is_pad"))
+            raise BatchError(f"The batch has no `{key}` (keys: {present}). {fix}")
+        return batch[key]
+
+    def forward(self, batch: dict[str, Tensor]) -> tuple[Tensor, dict[str, float]]:
+        cfg = self.config
+        N, f = cfg.history_size, cfg.frameskip
+        step = int(self.train_step)
+        rgb = self._require(batch, cfg.rgb_key, "Set --policy.rgb_key to the dataset's RGB camera key.")
+        T = N + 1
+        if rgb.ndim != 5 or rgb.shape[1] != T:
+            raise BatchError(
+                f"`{cfg.rgb_key}` has shape {tuple(rgb.shape)}; training needs clips (B, {T}, 3, H, W) of "
+                f"history_size + 1 = {T} frames, which LeRobot loads from the policy's delta indices "
+                "(lerobot-train does this; in Python pass delta_timestamps from resolve_delta_timestamps)."
+            )
+        self.model.check_images(rgb, cfg.rgb_key)
+        B = rgb.shape[0]
+        actions = self._require(batch, ACTION, "The dataset must provide `action`.")  # (B, N*f, A)
+        if actions.ndim != 3 or actions.shape[1] != N * f:
+            raise BatchError(
+                f"`{ACTION}` has shape {tuple(actions.shape)}; expected (B, history_size x frameskip = {N * f}, "
+                f"action_dim={self.model.action_dim})."
+            )
+        blocks = self.model.action_blocks(actions)  # (B, N, f*A)
+
+        no_pad = torch.zeros(B, T, dtype=torch.bool, device=rgb.device)
+        frame_valid = ~batch.get(f"{cfg.rgb_key}_is_pad", no_pad).bool()  # (B, T)
+        action_pad = batch.get(f"{ACTION}_is_pad", torch.zeros(B, N * f, dtype=torch.bool, device=rgb.device))
+        block_valid = ~action_pad.bool().view(B, N, f).any(-1)  # (B, N)
+        pred_valid = frame_valid[:, 1:] & frame_valid[:, :-1] & block_valid  # (B, N): target, input, action real
+
+        states = None
+        if self.model.state_encoder is not None:
+            states = self._require(batch, OBS_STATE, "use_state=True needs `observation.state`.")[:, :N]
+
+        z = self.model.encode(rgb)  # (B, T, D)
+        pred = self.model.predict(z[:, :N], blocks, states)  # (B, N, D)
+        pred_loss = prediction_loss(pred, z[:, 1:], pred_valid)
+        sigreg_loss = self.sigreg(z, frame_valid, step=step)
+        loss = pred_loss + cfg.sigreg_weight * sigreg_loss
+        terms = {"pred_loss": pred_loss, "sigreg_loss": sigreg_loss}
+
+        if cfg.depth_weight > 0:
+            depth = self._require(
+                batch,
+                cfg.depth_key,
+                f"depth_weight={cfg.depth_weight} needs the depth map; pass --policy.depth_key=<key> or "
+                "--policy.depth_weight=0 (vanilla LeWM).",
+            )
+            if depth.ndim == 5 and depth.shape[2] == 1:
+                raise BatchError(
+                    f"`{cfg.depth_key}` is still a 1-channel depth map {tuple(depth.shape)}: run the batch through "
+                    "the policy's preprocessor (its depth-to-grayscale step) before forward."
+                )
+            self.model.check_images(depth, cfg.depth_key)
+            depth_valid = frame_valid & ~batch.get(f"{cfg.depth_key}_is_pad", no_pad).bool()
+            with torch.no_grad():  # teacher branch: stop-gradient, BatchNorm running stats untouched
+                z_depth = self.model.encode(depth, update_stats=False)
+            depth_loss = depth_alignment_loss(z, z_depth, depth_valid)
+            loss = loss + cfg.depth_weight * depth_loss
+            terms["depth_loss"] = depth_loss
+
+        with torch.no_grad():  # collapse monitor on the real frames
+            flat = z.detach().float()[frame_valid]  # (n, D)
+            terms["latent_std"] = flat.std(0).mean() if flat.shape[0] > 1 else flat.new_zeros(())
+            terms["effective_rank"] = effective_rank(flat) if flat.shape[0] > 1 else flat.new_zeros(())
+            finite = torch.stack([torch.isfinite(rgb).all(), torch.isfinite(actions).all(), torch.isfinite(loss.detach())])
+        values = torch.stack([v.detach().float() for v in terms.values()]).tolist()  # one device sync
+        finite_flags = finite.tolist()
+        if not all(finite_flags):
+            where = [name for name, ok in zip((cfg.rgb_key, ACTION, "loss"), finite_flags, strict=True) if not ok]
+            raise BatchError(
+                f"NaN/inf at training step {step + 1} in {where} (episode_index "
+                f"{batch.get('episode_index', 'unknown')}). Training stops before the optimizer step, so no "
+                "checkpoint holds NaN weights. Fix the data (the converter's validation names bad frames) or "
+                "lower --policy.optimizer_lr if only the loss is non-finite."
+            )
+        if self.training:
+            self.train_step += 1
+        logs = dict(zip(terms, values, strict=True))
+        return loss, logs
+
+    # Planning ------------------------------------------------------------------------------------------
+    def _current_frame(self, batch: dict[str, Tensor], key: str) -> Tensor:
+        img = batch[key]
+        if img.ndim == 3:
+            img = img.unsqueeze(0)  # (1, 3, H, W)
+        if img.ndim == 5:
+            img = img[:, -1]  # the latest frame of a clip
+        return img  # (B, 3, H, W)
+
+    @torch.no_grad()
+    def set_goal(self, images: Tensor) -> None:
+        """Goal image(s) (B, 3, H, W) or (3, H, W), float RGB in [0, 1], used when a batch has no goal key."""
+        images = images.unsqueeze(0) if images.ndim == 3 else images
+        self._goal = self.model.encode(images.unsqueeze(1))[:, 0]  # (B, D)
+
+    def _goal_latent(self, batch: dict[str, Tensor]) -> Tensor:
+        if self.config.goal_key in batch:
+            return self.model.encode(self._current_frame(batch, self.config.goal_key).unsqueeze(1))[:, 0]
+        if self._goal is None:
+            raise BatchError(
+                f"Planning needs a goal: put a goal image under `{self.config.goal_key}` in the batch "
+                "(--policy.goal_key) or call policy.set_goal(images)."
+            )
+        return self._goal
+
+    def _plan(self, latents: list[Tensor], goal: Tensor) -> Tensor:
+        """CEM from the stored history; returns (B, cem_horizon, fA) planned blocks."""
+        cfg = self.config
+        f = cfg.frameskip
+        n = min(len(latents), len(self._executed) // f + 1)
+        history = torch.stack(latents[-n:], dim=1)  # (B, n, D)
+        executed = list(self._executed)[len(self._executed) - (n - 1) * f :] if n > 1 else []
+        B = history.shape[0]
+        fA = f * self.model.action_dim
+        past = (
+            torch.stack(executed, dim=1).reshape(B, n - 1, fA)
+            if executed
+            else history.new_zeros(B, 0, fA)
+        )
+        if goal.shape[0] != B:
+            goal = goal.expand(B, -1)
+        return cem_plan(
+            self.model.predict,
+            history,
+            past.to(history.dtype),
+            goal,
+            horizon=cfg.cem_horizon,
+            num_samples=cfg.cem_samples,
+            num_elites=cfg.cem_elites,
+            num_iterations=cfg.cem_iterations,
+            init_std=cfg.cem_init_std,
+            max_context=cfg.history_size,
+        )
+
+    def _chunk(self, plan: Tensor) -> Tensor:
+        """First `cem_receding_horizon` planned blocks as raw actions (B, r*f, A)."""
+        r, A = self.config.cem_receding_horizon, self.model.action_dim
+        return plan[:, :r].reshape(plan.shape[0], -1, A)
+
+    @torch.no_grad()
+    def predict_action_chunk(self, batch: dict[str, Tensor], **kwargs) -> Tensor:
+        """Plan from the stored history plus the batch's current frame (history is not modified).
+
+        Returns (B, cem_receding_horizon * frameskip, A) normalised actions (the postprocessor unnormalises).
+        """
+        if self.model.state_encoder is not None:
+            raise BatchError("Planning needs future states when use_state=True; use a policy trained with use_state=false.")
+        z_now = self.model.encode(self._current_frame(batch, self.config.rgb_key).unsqueeze(1))[:, 0]
+        return self._chunk(self._plan([*self._latents, z_now], self._goal_latent(batch)))
+
+    @torch.no_grad()
+    def select_action(self, batch: dict[str, Tensor], **kwargs) -> Tensor:
+        """One normalised action (B, A). Encodes a frame every `frameskip` calls; replans when the queue is empty."""
+        if self.model.state_encoder is not None:
+            raise BatchError("Planning needs future states when use_state=True; use a policy trained with use_state=false.")
+        if self._env_step % self.config.frameskip == 0:
+            self._latents.append(self.model.encode(self._current_frame(batch, self.config.rgb_key).unsqueeze(1))[:, 0])
+        if not self._action_queue:
+            chunk = self._chunk(self._plan(list(self._latents), self._goal_latent(batch)))  # (B, r*f, A)
+            self._action_queue.extend(chunk.unbind(1))
+        action = self._action_queue.popleft()
+        self._executed.append(action)
+        self._env_step += 1
+        return action
+
+    # Safe loading --------------------------------------------------------------------------------------
+    @classmethod
+    def from_pretrained(cls, pretrained_name_or_path: str | Path, *, config: PreTrainedConfig | None = None, **kwargs):
+        """Strict loading: foreign types, pickled weights, missing / unexpected / mis-shaped tensors and
+        unmerged branches under a merged config all raise CheckpointError naming the keys."""
+        kwargs.pop("strict", None)
+        model_id = str(pretrained_name_or_path)
+        if os.path.isdir(model_id):
+            _check_local_folder(Path(model_id))
+        if config is None:
+            config = PreTrainedConfig.from_pretrained(
+                model_id,
+                **{k: kwargs[k] for k in ("force_download", "resume_download", "proxies", "token", "cache_dir",
+                                         "local_files_only", "revision") if k in kwargs},
+            )
+        if not isinstance(config, DepthLewmConfig):
+            raise CheckpointError(
+                f"{model_id} holds a `{getattr(config, 'type', type(config).__name__)}` policy, not `depth_lewm`; "
+                "load it with its own policy class."
+            )
+        return super().from_pretrained(model_id, config=config, strict=True, **kwargs)
+
+    @classmethod
+    def _load_as_safetensor(cls, model, model_file: str, map_location: str, strict: bool):
+        expected = {k: tuple(v.shape) for k, v in model.state_dict().items()}
+        with safe_open(model_file, framework="pt") as fh:
+            found = {k: tuple(fh.get_slice(k).get_shape()) for k in fh.keys()}
+        unexpected = sorted(set(found) - set(expected))
+        missing = sorted(set(expected) - set(found))
+        branches = [k for k in unexpected if is_branch_key(k)]
+        if branches and model.config.replinear_rank == 0:
+            raise CheckpointError(
+                f"{model_file} holds {len(branches)} RepLinear branch tensors (e.g. {branches[:2]}) but its config "
+                "says replinear_rank=0. Export the training checkpoint with `depth-wm export CHECKPOINT_DIR OUT_DIR` "
+                "(merge_policy) instead of editing config.json."
+            )
+        if missing or unexpected:
+            raise CheckpointError(
+                f"{model_file} does not match the depth_lewm architecture of its config.json: missing keys "
+                f"{missing[:10]}{' ...' if len(missing) > 10 else ''}, unexpected keys "
+                f"{unexpected[:10]}{' ...' if len(unexpected) > 10 else ''}. Was config.json edited, or the "
+                "weights written by another version?"
+            )
+        wrong = sorted(k for k in expected if expected[k] != found[k])
+        if wrong:
+            detail = ", ".join(f"{k}: file {found[k]} vs model {expected[k]}" for k in wrong[:5])
+            raise CheckpointError(f"{model_file}: tensor shapes do not match the config: {detail}.")
+        load_model_as_safetensor(model, model_file, strict=True, device=resolve_safetensors_device(map_location))
+        return model
+
+
+def _check_local_folder(folder: Path) -> None:
+    config_file = folder / "config.json"
+    if not config_file.is_file():
+        raise CheckpointError(
+            f"{folder} has no config.json: pass a pretrained-model folder, e.g. "
+            "OUTPUT_DIR/checkpoints/last/pretrained_model or a `depth-wm export` output."
+        )
+    try:
+        policy_type = json.loads(config_file.read_text()).get("type")
+    except json.JSONDecodeError as err:
+        raise CheckpointError(f"{config_file} is not valid JSON: {err}") from err
+    if policy_type != "depth_lewm":
+        raise CheckpointError(f"{config_file} has type {policy_type!r}, not 'depth_lewm'; load it with its own policy class.")
+    if not (folder / WEIGHTS_NAME).is_file():
+        pickled = sorted(p.name for p in folder.iterdir() if p.suffix in PICKLED_SUFFIXES)
+        if pickled:
+            raise CheckpointError(
+                f"{folder} has pickled weights {pickled} and no {WEIGHTS_NAME}; pickled files can run code on load "
+                "and are refused. Convert them to safetensors in a trusted environment."
+            )
+        raise CheckpointError(f"{folder} has no {WEIGHTS_NAME}.")
