@@ -39,6 +39,9 @@ def use_hub_environment(monkeypatch: pytest.MonkeyPatch, endpoint: str, hf_home:
     from urllib.parse import urlsplit
 
     import huggingface_hub.constants as hf_constants
+    import lerobot.datasets.dataset_metadata as lr_meta
+    import lerobot.datasets.lerobot_dataset as lr_dataset
+    import lerobot.utils.constants as lr_constants
 
     hf_home = Path(hf_home)
     hub_cache = hf_home / "hub"
@@ -68,11 +71,20 @@ def use_hub_environment(monkeypatch: pytest.MonkeyPatch, endpoint: str, hf_home:
     monkeypatch.setattr(hf_constants, "HF_TOKEN_PATH", str(token_path))
     monkeypatch.setattr(hf_constants, "HF_STORED_TOKENS_PATH", str(hf_home / "stored_tokens"))
 
-    # LeRobot copies its cache folders into several modules at import time.
-    import lerobot.datasets.dataset_metadata as lr_meta
-    import lerobot.datasets.lerobot_dataset as lr_dataset
-    import lerobot.utils.constants as lr_constants
+    # Module-level HfApi objects (huggingface_hub.hf_api.api behind `upload_file`, `create_repo`, ...;
+    # lerobot.datasets.utils.hub_api) captured the endpoint when they were created.
+    import sys
 
+    from huggingface_hub import HfApi
+
+    for name, module in list(sys.modules.items()):
+        if module is None or not name.startswith(("huggingface_hub", "lerobot", "lerobot_depth_wm", "dataset_conversion")):
+            continue
+        for attr, value in list(vars(module).items()):
+            if isinstance(value, HfApi):
+                monkeypatch.setattr(value, "endpoint", endpoint)
+
+    # LeRobot copies its cache folders into several modules at import time.
     for module in (lr_constants, lr_meta, lr_dataset):
         if hasattr(module, "HF_LEROBOT_HOME"):
             monkeypatch.setattr(module, "HF_LEROBOT_HOME", lerobot_home)
@@ -80,11 +92,38 @@ def use_hub_environment(monkeypatch: pytest.MonkeyPatch, endpoint: str, hf_home:
             monkeypatch.setattr(module, "HF_LEROBOT_HUB_CACHE", lerobot_home / "hub")
 
 
+class NonLocalRequestError(RuntimeError):
+    """A Hub client call tried to leave 127.0.0.1 during a test."""
+
+
+def _local_only_client_factory():
+    """huggingface_hub's default client plus a hook that refuses any host but 127.0.0.1 (before DNS)."""
+    from huggingface_hub.utils._http import default_client_factory
+
+    def refuse_non_local(request):
+        if request.url.host != "127.0.0.1":
+            raise NonLocalRequestError(f"test tried to reach {request.url} (only 127.0.0.1 is allowed)")
+
+    client = default_client_factory()
+    client.event_hooks["request"] = [refuse_non_local, *client.event_hooks["request"]]
+    return client
+
+
 @pytest.fixture
 def local_hub(tmp_path: Path, monkeypatch: pytest.MonkeyPatch):
-    """A running local Hub (fresh storage) with the client pointed at it and an empty cache (HF_HUB_OFFLINE=0)."""
-    with LocalHubServer(tmp_path / "hub_storage") as server:
-        hub = LocalHub(server=server, endpoint=server.endpoint, hf_home=tmp_path / "hf_home")
-        use_hub_environment(monkeypatch, hub.endpoint, hub.hf_home, offline=False)
-        assert os.environ["HF_ENDPOINT"].startswith("http://127.0.0.1:")
-        yield hub
+    """A running local Hub (fresh storage) with the client pointed at it and an empty cache (HF_HUB_OFFLINE=0).
+
+    In this process every huggingface_hub request to another host than 127.0.0.1 raises NonLocalRequestError.
+    """
+    from huggingface_hub import set_client_factory
+    from huggingface_hub.utils._http import default_client_factory
+
+    set_client_factory(_local_only_client_factory)
+    try:
+        with LocalHubServer(tmp_path / "hub_storage") as server:
+            hub = LocalHub(server=server, endpoint=server.endpoint, hf_home=tmp_path / "hf_home")
+            use_hub_environment(monkeypatch, hub.endpoint, hub.hf_home, offline=False)
+            assert os.environ["HF_ENDPOINT"].startswith("http://127.0.0.1:")
+            yield hub
+    finally:
+        set_client_factory(default_client_factory)
