@@ -2,13 +2,15 @@
 # Create (or refresh) the project's virtual environment in .venv with everything the demo and tests need.
 #
 # Idempotent: re-running is a no-op while pyproject.toml is unchanged. Needs Python >= 3.12 (LeRobot 0.6.1);
-# it takes `python3.12` from PATH or from pyenv. Downloads are cached in $PIP_CACHE_DIR (default
-# ~/.cache/pip), so a second clone installs the ~3 GB torch build from the cache instead of the network.
+# it takes `python3.12` from PATH or from pyenv. Every wheel is kept in a wheelhouse ($WHEELHOUSE, default
+# ~/.cache/lerobot-depth-wm/wheels) and installed from there, so a second clean clone (CI) installs the ~3 GB
+# torch build from disk instead of the network. (pip's own HTTP cache is not relied upon: some package
+# mirrors mark their responses uncacheable.)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
 VENV=${VENV:-.venv}
-export PIP_CACHE_DIR=${PIP_CACHE_DIR:-$HOME/.cache/pip}
+WHEELHOUSE=${WHEELHOUSE:-$HOME/.cache/lerobot-depth-wm/wheels}
 export PIP_DISABLE_PIP_VERSION_CHECK=1
 
 usable() { command -v "$1" >/dev/null 2>&1 && "$1" -c 'import sys; sys.exit(sys.version_info < (3, 12))' 2>/dev/null; }
@@ -41,8 +43,12 @@ fi
 stamp="$VENV/.installed-$(sha256sum pyproject.toml | cut -c1-16)"
 if [ ! -f "$stamp" ]; then
     echo "Installing lerobot-depth-wm and its dependencies into $VENV (torch is ~3 GB the first time; cached after)"
-    "$VENV/bin/python" -m pip install --upgrade --quiet pip
-    "$VENV/bin/python" -m pip install --quiet --progress-bar off -e '.[dev]'
+    mkdir -p "$WHEELHOUSE"
+    # Fetch what the wheelhouse lacks (files already there are not downloaded again) ...
+    "$VENV/bin/python" -m pip download --quiet --progress-bar off --dest "$WHEELHOUSE" \
+        --find-links "$WHEELHOUSE" '.[dev]' 'setuptools>=69'
+    # ... then install from it alone, so the install itself never touches the network.
+    "$VENV/bin/python" -m pip install --quiet --progress-bar off --no-index --find-links "$WHEELHOUSE" -e '.[dev]'
     rm -f "$VENV"/.installed-*
     touch "$stamp"
 fi
