@@ -268,9 +268,9 @@ def build_model_card(
             else "Trained without depth regularisation (vanilla LeWM)."
         ),
         "",
-        "These weights are merged: the training-only RepLinear branches "
-        f"(rank {train_policy.get('replinear_rank', 'n/a')} during training) are folded into the base linears, "
-        "so the model has the vanilla architecture (`replinear_rank = 0`)"
+        "These weights are merged: the training-only RepLinear branches"
+        + (f" (rank {train_policy['replinear_rank']} during training)" if "replinear_rank" in train_policy else "")
+        + " are folded into the base linears, so the model has the vanilla architecture (`replinear_rank = 0`)"
         + (f", {n_parameters:,} parameters." if n_parameters else "."),
         "",
         "## Use",
