@@ -87,9 +87,10 @@ def make_contract_dataset(
     dt = 1.0 / FPS
     for _ in range(n_episodes):
         x = y = yaw = 0.0
-        v = rng.uniform(0.5, 1.5)
+        v0, phase = rng.uniform(0.5, 1.5), rng.uniform(0, 2 * np.pi)
         for t in range(n_frames):
-            w = 0.8 * np.sin(0.2 * t + rng.uniform(0, 0.3))
+            v = v0 + 0.3 * np.sin(0.15 * t + phase)
+            w = 0.8 * np.sin(0.2 * t + phase + rng.uniform(0, 0.3))
             vl = 0.1 * rng.standard_normal()
             action = np.array([v, vl, w], dtype=np.float32)
             # body-frame motion t -> t+1 (constant velocities over dt)
@@ -178,3 +179,32 @@ class LinearDynamicsModel:
             lat.append(z), act.append(a), eps.append(np.full(n_frames, ep))
         return (np.concatenate(lat).astype(np.float32), np.concatenate(act).astype(np.float32),
                 np.concatenate(eps))
+
+
+def save_untrained_policy(dataset_root: Path, out: Path, **overrides) -> Path:
+    """A depth_lewm pretrained folder (config, weights, pre/post processors) built the way lerobot-train
+    builds one, for `dataset_root`, without training. Returns `out`."""
+    from conftest import TINY_MODEL
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+    from lerobot.policies.factory import make_policy, make_pre_post_processors
+
+    from lerobot_depth_wm import DepthLewmConfig
+
+    meta = LeRobotDataset("local/x", root=dataset_root, video_backend="pyav").meta
+    cfg = DepthLewmConfig(**{**TINY_MODEL, "device": "cpu", "push_to_hub": False, **overrides})
+    policy = make_policy(cfg, ds_meta=meta)
+    pre, post = make_pre_post_processors(cfg, dataset_stats=meta.stats)
+    policy.save_pretrained(out)
+    pre.save_pretrained(out)
+    post.save_pretrained(out)
+    return Path(out)
+
+
+def save_random_dinov2(out: Path, image_size: int = 32) -> Path:
+    """A small randomly initialised transformers Dinov2Model saved to `out` (the offline DINOv2 weights)."""
+    from transformers import Dinov2Config, Dinov2Model
+
+    cfg = Dinov2Config(hidden_size=32, num_hidden_layers=1, num_attention_heads=2, intermediate_size=64,
+                       patch_size=8, image_size=image_size)
+    Dinov2Model(cfg).save_pretrained(out)
+    return Path(out)

@@ -1,0 +1,190 @@
+"""results.json and report.md: the seed paper's Table 1 for any set of models and datasets.
+
+The table has one row per metric (and dataset or domain pair) and one column per model; the best value of
+each row (by the row's direction, ties included) is bold. Every cell is `value [ci_low, ci_high]`; n and the
+interval method are in results.json next to each number.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass
+
+from lerobot_depth_wm.eval import geometry, rollout, stats, surprise, vo_probe
+
+UP, DOWN = "↑", "↓"
+
+
+@dataclass
+class Row:
+    """One table row: label, direction (UP, DOWN or None = not ranked), and {model: estimate dict | float}."""
+
+    label: str
+    direction: str | None
+    cells: dict
+
+
+def _value(cell) -> float | None:
+    if cell is None:
+        return None
+    v = cell["value"] if isinstance(cell, dict) else cell
+    return None if v is None or (isinstance(v, float) and math.isnan(v)) else float(v)
+
+
+def _fmt(x: float) -> str:
+    if x == 0 or 1e-3 <= abs(x) < 1e4:
+        return f"{x:.4f}" if abs(x) < 10 else f"{x:.2f}"
+    return f"{x:.3g}"
+
+
+def format_cell(cell) -> str:
+    v = _value(cell)
+    if v is None:
+        return "–"
+    text = _fmt(v)
+    if isinstance(cell, dict) and cell.get("n_groups", 0) >= 2:
+        text += f" [{_fmt(cell['ci_low'])}, {_fmt(cell['ci_high'])}]"
+    return text
+
+
+def best_models(row: Row) -> set[str]:
+    """Models whose value is the best of the row (all of them on a tie); none for unranked rows."""
+    values = {m: _value(c) for m, c in row.cells.items() if _value(c) is not None}
+    if row.direction is None or len(values) < 2:
+        return set()
+    best = max(values.values()) if row.direction == UP else min(values.values())
+    return {m for m, v in values.items() if v == best}
+
+
+def table_rows(results: dict) -> list[Row]:
+    """The Table-1-style rows present in `results` (see `evaluate` in eval/suite.py for its layout)."""
+    models = list(results["models"])
+    r = results["metrics"]
+    rows: list[Row] = []
+    datasets = list(results["datasets"])
+
+    def cells(getter):
+        out = {}
+        for m in models:
+            try:
+                out[m] = getter(m)
+            except (KeyError, TypeError):
+                out[m] = None
+        return out
+
+    for d in datasets:
+        if "vo" in r:
+            rows.append(Row(f"VO probe MSE — {d}", DOWN, cells(lambda m: r["vo"][m][d]["mse"])))
+    for d in datasets:
+        if "surprise" in r:
+            for key, label in (("separation", "Surprise separation"), ("accuracy", "Surprise accuracy"), ("auroc", "Surprise AUROC")):
+                rows.append(Row(f"{label} — {d}", UP, cells(lambda m, k=key: r["surprise"][m][d]["overall"][k])))
+    for d in datasets:
+        if "rollout" in r:
+            for h in results["settings"]["rollout"]["horizons"]:
+                for key, label in (("goal", "Rollout goal sim."), ("trajectory", "Rollout traj. sim.")):
+                    rows.append(Row(f"{label} (h={h}) — {d}", UP, cells(lambda m, k=key, h=h: r["rollout"][m][d][f"h{h}"][k])))
+    if "geometry" in r:
+        pairs = sorted({p for m in models for p in r["geometry"].get(m, {})})
+        for p in pairs:
+            for key, label, direction in (
+                ("mean_overlap", "Subspace overlap, mean k=1..D/2", UP),
+                ("mean_principal_angle_deg", "Mean principal angle (deg), mean k=1..D/2", DOWN),
+                ("centroid_separation_sigma", "Centroid separation (pooled σ)", DOWN),
+                ("silhouette", "Silhouette", DOWN),
+                ("knn_accuracy", "kNN domain accuracy (held-out)", None),
+                ("linear_accuracy", "Linear domain accuracy (held-out)", None),
+            ):
+                rows.append(Row(f"{label} — {p}", direction, cells(lambda m, k=key, p=p: r["geometry"][m][p][k])))
+    return rows
+
+
+def markdown_table(rows: list[Row], models: list[str]) -> str:
+    lines = ["| Metric | " + " | ".join(models) + " |", "|---|" + "---|" * len(models)]
+    for row in rows:
+        best = best_models(row)
+        arrow = f" {row.direction}" if row.direction else ""
+        cells = [f"**{format_cell(row.cells[m])}**" if m in best else format_cell(row.cells[m]) for m in models]
+        lines.append(f"| {row.label}{arrow} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def _perturbation_tables(results: dict) -> str:
+    models = list(results["models"])
+    r = results["metrics"].get("surprise")
+    if not r:
+        return ""
+    parts = ["## Surprise by perturbation", ""]
+    for d in results["datasets"]:
+        rows = []
+        for t in surprise.PERTURBATIONS:
+            for key, label in (("separation", "separation"), ("accuracy", "accuracy"), ("auroc", "AUROC")):
+                cells = {}
+                for m in models:
+                    try:
+                        cells[m] = r[m][d]["per_type"][t][key]
+                    except KeyError:
+                        cells[m] = None
+                rows.append(Row(f"{t} {label}", UP, cells))
+        n = {m: r.get(m, {}).get(d, {}).get("n_clips") for m in models}
+        parts += [f"### {d}", "", markdown_table(rows, models), "", f"Clips per model: {n}.", ""]
+    return "\n".join(parts)
+
+
+def _sources_tables(results: dict) -> str:
+    lines = ["## Models", "", "| Model | Source | Revision | Commit | Encoder | Params | Depth weight |", "|---|---|---|---|---|---|---|"]
+    for m, info in results["models"].items():
+        cfg = info.get("config", {})
+        lines.append(
+            f"| {m} | {info['location']} | {info.get('revision') or '–'} | {info.get('commit') or '–'} | "
+            f"{cfg.get('encoder_type', '–')} | {info.get('n_parameters', '–'):,} | {cfg.get('depth_weight', '–')} |"
+        )
+    lines += ["", "## Datasets", "", "| Dataset | Source | Revision | Commit | Frames | Episodes | fps | Image |", "|---|---|---|---|---|---|---|---|"]
+    for d, info in results["datasets"].items():
+        lines.append(
+            f"| {d} | {info['location']} | {info.get('revision') or '–'} | {info.get('commit') or '–'} | "
+            f"{info['n_frames']} | {info['n_episodes']} | {info['fps']} | {info['image_shape']} |"
+        )
+    return "\n".join(lines)
+
+
+def _definitions() -> str:
+    parts = ["## Metric definitions", ""]
+    for module in (vo_probe, surprise, rollout, geometry, stats):
+        parts += [f"### {module.__name__.rsplit('.', 1)[-1]}", "", "```", module.__doc__.strip(), "```", ""]
+    return "\n".join(parts)
+
+
+def render_markdown(results: dict, plots: list[str]) -> str:
+    models = list(results["models"])
+    parts = [
+        "# depth-wm evaluation",
+        "",
+        f"Models: {', '.join(models)}. Datasets: {', '.join(results['datasets'])}. "
+        f"Metrics: {', '.join(results['settings']['metrics'])}.",
+        "",
+        "## Main results",
+        "",
+        "Best value per row in **bold** (↑ higher is better, ↓ lower is better; unranked rows have no arrow). "
+        "Cells: value [95% episode-bootstrap interval]; n per number in results.json.",
+        "",
+        markdown_table(table_rows(results), models),
+        "",
+    ]
+    vo = results["metrics"].get("vo")
+    if vo:
+        parts += ["VO probe splits: " + "; ".join(
+            f"{m}/{d}: train {v['train_dataset']} episodes {v['train_episodes']}, test {v['test_dataset']} episodes "
+            f"{v['test_episodes']}, lambda={v['lambda']:g}"
+            for m, per in vo.items() for d, v in per.items() if "train_episodes" in v
+        ) + ".", ""]
+    skipped = results.get("skipped", [])
+    if skipped:
+        parts += ["Not computed: " + "; ".join(skipped) + ".", ""]
+    parts += [_perturbation_tables(results), _sources_tables(results), "", "## Settings", "", "```json",
+              json.dumps(results["settings"], indent=2), "```", ""]
+    if plots:
+        parts += ["## Plots", ""] + [f"![{p}]({p})" for p in plots] + [""]
+    parts.append(_definitions())
+    return "\n".join(parts)

@@ -1,0 +1,301 @@
+"""The evaluation suite: every model on every dataset, one results.json, one report.md, the plots.
+
+`evaluate(policies, datasets, out_dir, options)` is what `depth-wm eval`, `depth-wm compare` and the demo
+call. Models are loaded one at a time; each encodes every frame of every dataset once (plus the two image
+perturbations when surprise is asked for), the metrics then work on the cached latents.
+"""
+
+from __future__ import annotations
+
+import itertools
+import json
+import os
+import shutil
+import time
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+
+from lerobot_depth_wm.errors import ConfigError
+from lerobot_depth_wm.eval import geometry as geometry_mod
+from lerobot_depth_wm.eval import plots, report
+from lerobot_depth_wm.eval import rollout as rollout_mod
+from lerobot_depth_wm.eval import surprise as surprise_mod
+from lerobot_depth_wm.eval import vo_probe
+from lerobot_depth_wm.eval.data import (
+    RGB_KEY,
+    EncodedDataset,
+    LatentCache,
+    encode_dataset,
+    load_dataset,
+    load_policy,
+    parse_source,
+)
+
+METRICS = ("vo", "surprise", "rollout", "geometry")
+
+
+@dataclass
+class EvalOptions:
+    """Everything that changes the numbers (all of it is recorded in results.json["settings"]).
+
+    Args:
+        metrics: subset of METRICS.
+        probe_train: dataset name the VO probe is fit on (its training episodes); None = each dataset's own
+            episode split.
+        probe_test_fraction: fraction of episodes held out from the probe-training dataset.
+        revision: default Hub revision for sources given without `@REVISION`.
+        image_key: the RGB camera key of the datasets.
+        device: "cuda" / "cpu"; None = cuda when available.
+        batch_size: frames per encoder batch.
+        cache_dir: latent cache folder; None = `<out_dir>/cache`; "" disables the disk cache.
+        n_bootstrap: bootstrap resamples per interval.
+        seed: seeds splits, subsampling and teleport targets.
+    """
+
+    metrics: tuple[str, ...] = METRICS
+    probe_train: str | None = None
+    probe_test_fraction: float = vo_probe.DEFAULT_TEST_FRACTION
+    revision: str | None = None
+    image_key: str = RGB_KEY
+    device: str | None = None
+    batch_size: int = 64
+    cache_dir: str | None = None
+    n_bootstrap: int = 1000
+    seed: int = 0
+    surprise: surprise_mod.SurpriseSettings = field(default_factory=surprise_mod.SurpriseSettings)
+    rollout: rollout_mod.RolloutSettings = field(default_factory=rollout_mod.RolloutSettings)
+    geometry: geometry_mod.GeometrySettings = field(default_factory=geometry_mod.GeometrySettings)
+    plots: bool = True
+
+    def __post_init__(self):
+        unknown = [m for m in self.metrics if m not in METRICS]
+        if unknown or not self.metrics:
+            raise ConfigError(f"--metrics: unknown {unknown or 'empty list'}; choose from {','.join(METRICS)}.")
+
+
+def _as_specs(items) -> list[str]:
+    """Accept {name: location} or ["name=location", ...]."""
+    if isinstance(items, dict):
+        return [f"{k}={v}" for k, v in items.items()]
+    return list(items)
+
+
+def _vo_for_model(encoded: dict[str, EncodedDataset], options: EvalOptions, skipped: list[str], model: str) -> dict:
+    out = {}
+    splits = {
+        d: vo_probe.ProbeSplit(e.latents["rgb"], e.delta_pose, e.episode_index, d)
+        for d, e in encoded.items() if e.delta_pose is not None
+    }
+    for d in encoded:
+        if d not in splits:
+            skipped.append(f"VO probe on {d} (no delta_pose feature)")
+    kw = {"n_bootstrap": options.n_bootstrap, "seed": options.seed}
+    try:
+        if options.probe_train is None:
+            for d, split in splits.items():
+                try:
+                    tr, te = vo_probe.split_episodes(split.episode_index, options.probe_test_fraction, options.seed)
+                    out[d] = vo_probe.fit_and_evaluate(split.select(tr), split.select(te), **kw).to_dict()
+                except vo_probe.ProbeError as err:
+                    skipped.append(f"VO probe of {model} on {d}: {err}")
+        else:
+            p = splits[options.probe_train]
+            tr, te = vo_probe.split_episodes(p.episode_index, options.probe_test_fraction, options.seed)
+            for d, split in splits.items():
+                test = split.select(te) if d == options.probe_train else split
+                out[d] = vo_probe.fit_and_evaluate(p.select(tr), test, **kw).to_dict()
+    except vo_probe.ProbeError as err:
+        skipped.append(f"VO probe of {model} (probe-train {options.probe_train}): {err}")
+    return out
+
+
+def evaluate(policies, datasets, out_dir, options: EvalOptions | None = None, *, overwrite: bool = False) -> dict:
+    """Evaluate every policy on every dataset and write results.json, report.md and the PNG plots.
+
+    Args:
+        policies: {name: local folder or Hub repo id[@revision]} or ["name=location", ...].
+        datasets: same form, LeRobotDatasets following the dataset contract.
+        out_dir: output folder; files appear only when the whole evaluation succeeded.
+        options: EvalOptions (defaults: all metrics, the paper's horizons 10 and 20).
+        overwrite: replace an existing results.json in out_dir.
+    Returns:
+        the results dictionary written to results.json.
+    """
+    options = options or EvalOptions()
+    out_dir = Path(out_dir)
+    if (out_dir / "results.json").exists() and not overwrite:
+        raise ConfigError(f"{out_dir / 'results.json'} exists. Choose another --out or pass --overwrite.")
+    model_sources = [parse_source(s, options.revision, "--policy") for s in _as_specs(policies)]
+    data_sources = [parse_source(s, options.revision, "--dataset") for s in _as_specs(datasets)]
+    for what, srcs in (("--policy", model_sources), ("--dataset", data_sources)):
+        names = [s.name for s in srcs]
+        if not srcs or len(set(names)) != len(names):
+            raise ConfigError(f"{what}: give at least one, with distinct names (got {names}).")
+    if options.probe_train is not None and options.probe_train not in [s.name for s in data_sources]:
+        raise ConfigError(
+            f"--probe-train {options.probe_train!r} is not one of the --dataset names {[s.name for s in data_sources]}."
+        )
+    if "geometry" in options.metrics and len(data_sources) < 2:
+        raise ConfigError("--metrics geometry compares domains: give at least two --dataset entries (or drop geometry).")
+    cache_dir = out_dir / "cache" if options.cache_dir is None else (Path(options.cache_dir) if options.cache_dir else None)
+    cache = LatentCache(cache_dir)
+
+    start = time.time()
+    data = {s.name: load_dataset(s, options.image_key) for s in data_sources}
+    if options.probe_train is not None and data[options.probe_train].delta_pose is None:
+        raise ConfigError(f"--probe-train {options.probe_train!r} has no delta_pose feature to fit the probe on.")
+    variants = {}
+    if "surprise" in options.metrics:
+        s = options.surprise
+        transforms = surprise_mod.image_perturbations(s)
+        variants = {
+            "brightness": (f"brightness{s.brightness_delta:g}", transforms["brightness"]),
+            "color_swap": ("colorswap" + "".join(map(str, s.color_permutation)), transforms["color_swap"]),
+        }
+
+    metrics: dict[str, dict] = {m: {} for m in options.metrics}
+    models_info: dict[str, dict] = {}
+    skipped: list[str] = []
+    raw_surprise: dict[str, dict] = {}
+    rgb_latents: dict[str, dict[str, tuple[np.ndarray, np.ndarray]]] = {}
+    for src in model_sources:
+        model = load_policy(src, options.device)
+        models_info[src.name] = model.describe()
+        encoded = {
+            d: encode_dataset(model, ds, cache, variants, options.batch_size) for d, ds in data.items()
+        }
+        for d, ds in data.items():
+            if tuple(ds.describe()["image_shape"][:2]) != model.image_size:
+                models_info[src.name].setdefault("notes", []).append(
+                    f"{d} frames {ds.describe()['image_shape'][:2]} resized to {list(model.image_size)} (bilinear, antialiased)"
+                )
+        rgb_latents[src.name] = {d: (e.latents["rgb"], e.episode_index) for d, e in encoded.items()}
+        if "vo" in options.metrics:
+            metrics["vo"][src.name] = _vo_for_model(encoded, options, skipped, src.name)
+        if "surprise" in options.metrics:
+            metrics["surprise"][src.name], raw_surprise[src.name] = {}, {}
+            for d, e in encoded.items():
+                scores = surprise_mod.compute_surprise(e, model, options.surprise)
+                raw_surprise[src.name][d] = scores
+                metrics["surprise"][src.name][d] = surprise_mod.surprise_metrics(
+                    scores, n_bootstrap=options.n_bootstrap, seed=options.seed
+                )
+        if "rollout" in options.metrics:
+            metrics["rollout"][src.name] = {
+                d: rollout_mod.evaluate_rollout(e, model, options.rollout, n_bootstrap=options.n_bootstrap)
+                for d, e in encoded.items()
+            }
+        del model, encoded
+
+    pca: dict[str, dict[str, dict]] = {}
+    if "geometry" in options.metrics:
+        for m, per_ds in rgb_latents.items():
+            metrics["geometry"][m] = {}
+            for a, b in itertools.combinations(per_ds, 2):
+                (za, ea), (zb, eb) = per_ds[a], per_ds[b]
+                pair = f"{a} vs {b}"
+                metrics["geometry"][m][pair] = geometry_mod.geometry_metrics(za, ea, zb, eb, options.geometry)
+                pca.setdefault(pair, {})[m] = geometry_mod.pca_2d(za, zb, seed=options.seed)
+
+    settings = {
+        "metrics": list(options.metrics),
+        "probe_train": options.probe_train,
+        "probe_test_fraction": options.probe_test_fraction,
+        "vo_lambdas": list(vo_probe.DEFAULT_LAMBDAS),
+        "surprise": options.surprise.to_dict(),
+        "rollout": options.rollout.to_dict(),
+        "geometry": options.geometry.to_dict(),
+        "n_bootstrap": options.n_bootstrap,
+        "confidence": 0.95,
+        "seed": options.seed,
+        "image_key": options.image_key,
+        "batch_size": options.batch_size,
+        "device": options.device or ("cuda" if _cuda() else "cpu"),
+        "default_revision": options.revision,
+    }
+    results = {
+        "settings": settings,
+        "models": models_info,
+        "datasets": {d: ds.describe() for d, ds in data.items()},
+        "metrics": metrics,
+        "skipped": skipped,
+        "elapsed_s": round(time.time() - start, 2),
+    }
+    _write_outputs(out_dir, results, raw_surprise, pca, options)
+    return results
+
+
+def _cuda() -> bool:
+    import torch
+
+    return torch.cuda.is_available()
+
+
+def _slug(text: str) -> str:
+    return "".join(c if c.isalnum() or c in "-_." else "_" for c in text)
+
+
+def _write_outputs(out_dir: Path, results: dict, raw_surprise, pca, options: EvalOptions) -> None:
+    """Write everything into a staging folder, then move the files into out_dir (nothing half-written)."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    stage = out_dir / f".partial-{os.getpid()}"
+    shutil.rmtree(stage, ignore_errors=True)
+    stage.mkdir()
+    try:
+        written: list[str] = []
+        m = results["metrics"]
+        if options.plots:
+            for pair, per_model in pca.items():
+                a, b = pair.split(" vs ")
+                geo = {model: m["geometry"][model][pair] for model in per_model}
+                written.append(plots.plot_subspace(geo, pair, stage / f"geometry_subspace_{_slug(a)}_vs_{_slug(b)}.png").name)
+                written.append(plots.plot_pca(per_model, geo, (a, b), stage / f"geometry_pca_{_slug(a)}_vs_{_slug(b)}.png").name)
+            if "rollout" in m:
+                written.append(plots.plot_rollout(m["rollout"], list(results["datasets"]), stage / "rollout.png").name)
+            if raw_surprise:
+                for d in results["datasets"]:
+                    per_model = {model: per[d] for model, per in raw_surprise.items()}
+                    written.append(plots.plot_surprise(per_model, d, stage / f"surprise_{_slug(d)}.png").name)
+        results["plots"] = written
+        (stage / "results.json").write_text(json.dumps(results, indent=2, default=_json_default))
+        (stage / "report.md").write_text(report.render_markdown(results, written))
+        for f in stage.iterdir():
+            os.replace(f, out_dir / f.name)
+    finally:
+        shutil.rmtree(stage, ignore_errors=True)
+
+
+def _json_default(o):
+    if isinstance(o, np.generic):
+        return o.item()
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, Path):
+        return str(o)
+    raise TypeError(f"not JSON serialisable: {type(o)}")
+
+
+def options_from_dict(d: dict) -> EvalOptions:
+    """EvalOptions from a plain mapping (compare configs): nested surprise / rollout / geometry sections."""
+    d = dict(d)
+    sub = {}
+    for key, cls in (("surprise", surprise_mod.SurpriseSettings), ("rollout", rollout_mod.RolloutSettings),
+                     ("geometry", geometry_mod.GeometrySettings)):
+        if key in d:
+            section = dict(d.pop(key))
+            for tup in ("horizons", "color_permutation"):
+                if tup in section:
+                    section[tup] = tuple(section[tup])
+            sub[key] = cls(**section)
+    if "metrics" in d:
+        d["metrics"] = tuple(d["metrics"])
+    known = {f for f in EvalOptions.__dataclass_fields__}
+    unknown = sorted(set(d) - known)
+    if unknown:
+        raise ConfigError(f"Unknown evaluation option(s) {unknown}; known: {sorted(known)}.")
+    return replace(EvalOptions(**d), **sub)
+
+
+__all__ = ["EvalOptions", "evaluate", "options_from_dict", "METRICS"]
