@@ -1,0 +1,127 @@
+"""DepthLewmConfig: registration, the issue's field names and paper defaults, presets, validation."""
+
+import json
+from pathlib import Path
+
+import pytest
+import torch
+
+from lerobot.configs import NormalizationMode, PreTrainedConfig
+from lerobot.configs.types import FeatureType, PolicyFeature
+from lerobot.optim import AdamWConfig
+
+from lerobot_depth_wm import DepthLewmConfig
+from lerobot_depth_wm.configuration_depth_lewm import LewmCosineSchedulerConfig
+from lerobot_depth_wm.errors import ConfigError
+
+REPO = Path(__file__).parent.parent
+
+PAPER_DEFAULTS = {
+    "image_size": 224, "patch_size": 14, "encoder_depth": 12, "encoder_heads": 3, "embed_dim": 192,
+    "projector_hidden_dim": 2048, "predictor_depth": 6, "predictor_heads": 16, "predictor_head_dim": 64,
+    "predictor_mlp_dim": 2048, "predictor_dropout": 0.1, "history_size": 3, "frameskip": 1,
+    "sigreg_weight": 0.09, "sigreg_num_projections": 1024, "sigreg_knots": 17, "depth_weight": 0.1,
+    "depth_cutoff_m": 1.0, "replinear_rank": 16, "rgb_key": "observation.images.rgb",
+    "depth_key": "observation.images.depth", "use_state": False,
+    "cem_samples": 300, "cem_elites": 30, "cem_horizon": 5,
+}
+
+
+def test_registered_and_paper_defaults():
+    assert PreTrainedConfig.get_choice_class("depth_lewm") is DepthLewmConfig
+    cfg = DepthLewmConfig(device="cpu")
+    assert cfg.type == "depth_lewm"
+    assert {k: getattr(cfg, k) for k in PAPER_DEFAULTS} == PAPER_DEFAULTS
+    assert cfg.normalization_mapping == {
+        "VISUAL": NormalizationMode.IDENTITY, "STATE": NormalizationMode.MEAN_STD, "ACTION": NormalizationMode.MEAN_STD,
+    }
+    assert cfg.dtype == "float32"  # "auto" resolves to bf16 on CUDA only
+
+
+def test_optimizer_and_scheduler_presets_follow_lewm():
+    cfg = DepthLewmConfig(device="cpu")
+    opt = cfg.get_optimizer_preset()
+    assert isinstance(opt, AdamWConfig)
+    assert (opt.lr, opt.weight_decay, opt.grad_clip_norm) == (5e-5, 1e-3, 1.0)
+    sched_cfg = cfg.get_scheduler_preset()
+    assert isinstance(sched_cfg, LewmCosineSchedulerConfig) and sched_cfg.type == "lewm_cosine"
+    param = torch.nn.Parameter(torch.zeros(1))
+    optimizer = opt.build([param])
+    scheduler = sched_cfg.build(optimizer, num_training_steps=1000)  # warm-up = 1% = 10 steps
+    lrs = []
+    for _ in range(1000):
+        lrs.append(optimizer.param_groups[0]["lr"])
+        optimizer.step()
+        scheduler.step()
+    assert lrs[0] == pytest.approx(5e-6)  # 1/10 of the peak
+    assert lrs[9] == pytest.approx(5e-5)  # warm-up done
+    assert all(a >= b for a, b in zip(lrs[9:], lrs[10:]))  # cosine decay is monotone
+    assert lrs[505] == pytest.approx(2.5e-5, rel=0.02)  # half-way through the decay
+    assert lrs[-1] < 1e-8
+
+
+def test_delta_indices_follow_history_and_frameskip():
+    cfg = DepthLewmConfig(device="cpu", frameskip=2)
+    assert cfg.observation_delta_indices == [0, 2, 4, 6]
+    assert cfg.action_delta_indices == list(range(6))
+    assert cfg.reward_delta_indices is None
+    assert cfg.drop_n_last_frames == 6
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"image_size": 100}, "image_size=100"),
+        ({"encoder_type": "resnet"}, "encoder_type='resnet'"),
+        ({"encoder_type": "dinov2"}, "dinov2_path"),
+        ({"cem_elites": 400}, "cem_elites=400"),
+        ({"depth_unit": "cm"}, "depth_unit='cm'"),
+        ({"depth_weight": -1.0}, "depth_weight=-1.0"),
+        ({"replinear_rank": -2}, "replinear_rank=-2"),
+        ({"history_size": 0}, "history_size=0"),
+        ({"predictor_dropout": 1.5}, "predictor_dropout=1.5"),
+    ],
+)
+def test_invalid_values_are_named(kwargs, match):
+    with pytest.raises(ConfigError, match=match):
+        DepthLewmConfig(device="cpu", **kwargs)
+
+
+def _features(size=32, depth=True, action_dim=3):
+    inputs = {"observation.images.rgb": PolicyFeature(FeatureType.VISUAL, (3, size, size))}
+    if depth:
+        inputs["observation.images.depth"] = PolicyFeature(FeatureType.VISUAL, (1, size, size))
+    return inputs, {"action": PolicyFeature(FeatureType.ACTION, (action_dim,))}
+
+
+def test_validate_features_names_the_problem_and_fix():
+    inputs, outputs = _features(depth=False)
+    cfg = DepthLewmConfig(device="cpu", image_size=32, patch_size=8, input_features=inputs, output_features=outputs)
+    with pytest.raises(ConfigError, match=r"observation.images.depth.*--policy.depth_weight=0"):
+        cfg.validate_features()
+    cfg.depth_weight = 0.0
+    cfg.validate_features()  # the vanilla baseline needs no depth
+    inputs, outputs = _features(size=48)
+    cfg = DepthLewmConfig(device="cpu", image_size=32, patch_size=8, input_features=inputs, output_features=outputs)
+    with pytest.raises(ConfigError, match=r"\(3, 48, 48\).*\(3, 32, 32\).*--policy.image_size=48"):
+        cfg.validate_features()
+    cfg = DepthLewmConfig(device="cpu", image_size=32, patch_size=8, rgb_key="observation.images.front",
+                          input_features=_features()[0], output_features=outputs)
+    with pytest.raises(ConfigError, match="observation.images.front"):
+        cfg.validate_features()
+
+
+@pytest.mark.parametrize("name", ["depth_lewm_paper", "vanilla_lewm_paper", "depth_lewm_cpu", "vanilla_lewm_cpu"])
+def test_shipped_configs_parse(name):
+    data = json.loads((REPO / "configs" / f"{name}.json").read_text())
+    policy = dict(data["policy"])
+    assert policy.pop("type") == "depth_lewm"
+    cfg = DepthLewmConfig(**{**policy, "device": "cpu"})
+    if name.startswith("vanilla"):
+        assert cfg.depth_weight == 0 and cfg.replinear_rank == 0
+    else:
+        assert cfg.depth_weight == 0.1 and cfg.replinear_rank == 16
+    if name.endswith("paper"):
+        assert {k: getattr(cfg, k) for k in PAPER_DEFAULTS if k not in ("depth_weight", "replinear_rank")} == {
+            k: v for k, v in PAPER_DEFAULTS.items() if k not in ("depth_weight", "replinear_rank")
+        }
