@@ -263,7 +263,8 @@ class EvalModel:
 
     def describe(self) -> dict:
         cfg = self.policy.config
-        fields = ("encoder_type", "history_size", "frameskip", "image_size", "latent_dim", "depth_weight")
+        fields = ("encoder_type", "dinov2_path", "history_size", "frameskip", "image_size", "embed_dim", "depth_weight",
+                  "replinear_rank")
         return {
             **self.source.describe(),
             "path": str(self.path),
