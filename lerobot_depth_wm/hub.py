@@ -24,9 +24,11 @@ import contextlib
 import json
 import logging
 import math
+import re
 import shutil
 import tempfile
 from collections.abc import Iterator
+from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -211,34 +213,94 @@ def load_results(path: str | Path | None) -> dict | None:
     return results
 
 
+@dataclass(frozen=True)
+class CardMetric:
+    """One evaluation number for the model card: `metric` on `dataset` (a Hub id in `dataset_id` if known)."""
+
+    dataset: str
+    metric: str
+    value: float
+    ci: tuple[float, float] | None = None
+    dataset_id: str | None = None
+
+
+def _slug(text: str) -> str:
+    """'Rollout goal sim. (h=2)' -> 'rollout_goal_sim_h_2' (a model-index metric type)."""
+    return re.sub(r"[^0-9a-z]+", "_", text.lower()).strip("_")
+
+
+def card_metrics(
+    results: dict, *, model: str | None = None, model_dir: Path | None = None
+) -> tuple[list[CardMetric], str | None]:
+    """The numbers of ONE model from a results.json, and that model's name in it.
+
+    `depth-wm eval` results (keys settings/models/datasets/metrics) give the Table-1 rows of the chosen
+    column: `model`, else the only model, else the model evaluated from `model_dir`. Any other JSON
+    object gives every numeric leaf (dataset = first key).
+    """
+    if not {"models", "datasets", "metrics"} <= set(results):
+        return [
+            CardMetric(path[0] if len(path) > 1 else "eval", "/".join(path[1:]) if len(path) > 1 else path[0], value)
+            for path, value in _flatten_numbers(results)
+        ], None
+    from lerobot_depth_wm.eval.report import table_rows
+
+    names = list(results["models"])
+    if model is None and len(names) == 1:
+        model = names[0]
+    elif model is None and model_dir is not None:
+        here = model_dir.resolve()
+        matches = [
+            m for m, info in results["models"].items()
+            if here in {Path(info.get(k) or "/nonexistent").resolve() for k in ("path", "location")}
+        ]
+        model = matches[0] if len(matches) == 1 else None
+    if model not in results["models"]:
+        raise ConfigError(
+            f"results.json holds models {names}; choose the column of this policy with --results-model NAME."
+        )
+    hub_ids = {d: info["location"] for d, info in results["datasets"].items() if info.get("local") is False}
+    metrics = []
+    for row in table_rows(results):
+        cell = row.cells.get(model)
+        value = cell.get("value") if isinstance(cell, dict) else cell
+        if value is None or not math.isfinite(float(value)):
+            continue
+        label, _, dataset = row.label.partition(" — ")
+        ci = (cell["ci_low"], cell["ci_high"]) if isinstance(cell, dict) and cell.get("n_groups", 0) >= 2 else None
+        metrics.append(CardMetric(dataset or "all", label, float(value), ci, hub_ids.get(dataset)))
+    return metrics, model
+
+
 def build_model_card(
     repo_id: str,
     config: dict,
     train_config: dict | None = None,
-    results: dict | None = None,
+    metrics: list[CardMetric] | None = None,
     n_parameters: int | None = None,
 ) -> str:
     """README.md text: YAML metadata (library lerobot, tags, datasets, model-index) and a short description."""
     from huggingface_hub import EvalResult, ModelCardData
 
+    metrics = metrics or []
     dataset_ids = []
     dataset_cfg = (train_config or {}).get("dataset") or {}
     repo = dataset_cfg.get("repo_id")
-    for rid in repo if isinstance(repo, list) else [repo]:
+    for rid in [*(repo if isinstance(repo, list) else [repo]), *(m.dataset_id for m in metrics)]:
         if rid and rid not in dataset_ids:
             dataset_ids.append(rid)
 
-    metrics = list(_flatten_numbers(results)) if results else []
     eval_results = [
         EvalResult(
             task_type="robotics",
             task_name="World-model evaluation (depth-wm eval)",
-            dataset_type=path[0] if len(path) > 1 else "depth-wm-eval",
-            dataset_name=path[0] if len(path) > 1 else "depth-wm eval",
-            metric_type="/".join(path[1:]) if len(path) > 1 else path[0],
-            metric_value=value,
+            dataset_type=m.dataset_id or m.dataset,
+            dataset_name=m.dataset,
+            metric_type=_slug(m.metric),
+            metric_name=m.metric,
+            metric_value=m.value,
         )
-        for path, value in metrics
+        for m in metrics
     ]
     tags = list(dict.fromkeys([*CARD_TAGS, *(config.get("tags") or [])]))
     card_data = ModelCardData(
@@ -308,8 +370,11 @@ def build_model_card(
             f"| seed | {train_config.get('seed')} |",
         ]
     if metrics:
-        lines += ["", "## Evaluation", "", "| result | value |", "|---|---|"]
-        lines += [f"| {' / '.join(path)} | {value:.6g} |" for path, value in metrics]
+        lines += ["", "## Evaluation (`depth-wm eval`)", "", "| dataset | metric | value | 95% interval |", "|---|---|---|---|"]
+        lines += [
+            f"| {m.dataset} | {m.metric} | {m.value:.4g} | {f'[{m.ci[0]:.4g}, {m.ci[1]:.4g}]' if m.ci else '–'} |"
+            for m in metrics
+        ]
     return "\n".join(lines) + "\n"
 
 
@@ -334,7 +399,7 @@ def stage_policy(
     repo_id: str,
     train_config: TrainPipelineConfig | Path | None = None,
     processors_from: Path | None = None,
-    results: dict | None = None,
+    metrics: list[CardMetric] | None = None,
 ) -> Path:
     """Write the repo contents for `policy` into `out_dir`: merged weights, config, train config, card.
 
@@ -359,18 +424,21 @@ def stage_policy(
     train_dict = json.loads((out_dir / TRAIN_CONFIG_FILE).read_text()) if (out_dir / TRAIN_CONFIG_FILE).is_file() else None
     config = json.loads((out_dir / CONFIG_FILE).read_text())
     n_parameters = sum(p.numel() for p in merged.parameters())
-    card = build_model_card(repo_id, config, train_dict, results, n_parameters)
+    card = build_model_card(repo_id, config, train_dict, metrics, n_parameters)
     (out_dir / CARD_FILE).write_text(card)
     return out_dir
 
 
-def stage_checkpoint(source: str | Path, out_dir: Path, *, repo_id: str, results: dict | None = None) -> Path:
+def stage_checkpoint(
+    source: str | Path, out_dir: Path, *, repo_id: str, results: dict | None = None, results_model: str | None = None
+) -> Path:
     """Load a checkpoint or export strictly, merge it, and stage its repo contents in `out_dir`."""
     import lerobot_depth_wm  # noqa: F401  (registers the policy type)
     from lerobot_depth_wm.modeling_depth_lewm import DepthLewmPolicy
 
     folder = find_pretrained_dir(source)
     check_pretrained_files(folder, merged=False)
+    metrics = card_metrics(results, model=results_model, model_dir=folder)[0] if results else None
     policy = DepthLewmPolicy.from_pretrained(str(folder))
     return stage_policy(
         policy,
@@ -378,7 +446,7 @@ def stage_checkpoint(source: str | Path, out_dir: Path, *, repo_id: str, results
         repo_id=repo_id,
         train_config=folder / TRAIN_CONFIG_FILE,
         processors_from=folder,
-        results=results,
+        metrics=metrics,
     )
 
 
@@ -419,6 +487,7 @@ def push_pretrained(
     private: bool = False,
     revision: str | None = None,
     results: str | Path | None = None,
+    results_model: str | None = None,
 ) -> str:
     """Push a checkpoint or export (merged on the fly) to `repo_id`; returns the commit URL.
 
@@ -427,13 +496,21 @@ def push_pretrained(
         repo_id: OWNER/NAME; created if missing (private when `private`).
         revision: branch to commit to (created from main if missing); default main.
         results: optional results.json from `depth-wm eval`, written into the model card.
+        results_model: the column of `results` that is this policy (needed only when it holds several
+            models and none was evaluated from `source`).
     """
     check_repo_id(repo_id)
     results_dict = load_results(results)
+    folder = find_pretrained_dir(source)
+    check_pretrained_files(folder, merged=False)  # local problems first, before any request
+    if results_dict:
+        card_metrics(results_dict, model=results_model, model_dir=folder)
     note = f"Nothing was uploaded; {source} is unchanged."
     _fail_fast_if_offline(repo_id, note)
     with tempfile.TemporaryDirectory(prefix="depth-wm-push-") as tmp:
-        staged = stage_checkpoint(source, Path(tmp) / "repo", repo_id=repo_id, results=results_dict)
+        staged = stage_checkpoint(
+            source, Path(tmp) / "repo", repo_id=repo_id, results=results_dict, results_model=results_model
+        )
         info = _upload(staged, repo_id, private=private, revision=revision, message="Upload merged depth_lewm policy", note=note)
     return info.commit_url
 
@@ -601,12 +678,21 @@ def configure_push_parser(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--revision", default=None, help="branch to commit to, created from main if missing (default: main)")
     parser.add_argument(
         "--results", default=None, metavar="RESULTS_JSON",
-        help="results.json written by `depth-wm eval`; its numbers go into the model card (YAML model-index + table)",
+        help="results.json written by `depth-wm eval`; this policy's numbers go into the model card (YAML "
+        "model-index + table)",
+    )
+    parser.add_argument(
+        "--results-model", default=None, metavar="NAME",
+        help="the --policy NAME of this policy in RESULTS_JSON; needed only when it holds several models and none "
+        "was evaluated from CHECKPOINT_OR_EXPORT",
     )
 
 
 def run_push(args: argparse.Namespace) -> int:
-    url = push_pretrained(args.source, args.repo_id, private=args.private, revision=args.revision, results=args.results)
+    url = push_pretrained(
+        args.source, args.repo_id, private=args.private, revision=args.revision,
+        results=args.results, results_model=args.results_model,
+    )
     print(f"Pushed merged policy to {args.repo_id}: {url}")
     return 0
 
