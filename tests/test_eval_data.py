@@ -20,6 +20,8 @@ from lerobot_depth_wm.eval.data import (
     parse_source,
 )
 
+pytest_plugins = ["hub_fixtures"]
+
 N_FRAMES = 24
 
 
@@ -183,3 +185,27 @@ def test_eval_options_are_validated(world, tmp_path):
     with pytest.raises(ConfigError, match="at least two --dataset"):
         evaluate({"m": world["policy"]}, {"field": world["field"]}, tmp_path / "o", EvalOptions(metrics=("geometry",)))
     assert not (tmp_path / "o" / "results.json").exists()
+
+
+def test_eval_reads_policy_and_dataset_from_the_hub_at_a_revision(world, local_hub, tmp_path):
+    """Repo ids go through huggingface_hub / LeRobot (local Hub on 127.0.0.1), revisions are recorded."""
+    from huggingface_hub import HfApi
+
+    from lerobot_depth_wm.eval.suite import EvalOptions, evaluate
+    from lerobot_depth_wm.hub import push_dataset
+
+    push_dataset(world["field"], "alice/field_val")
+    merged = save_untrained_policy(world["field"], tmp_path / "merged", replinear_rank=0)
+    api = HfApi()
+    api.create_repo("alice/lewm_tiny", repo_type="model")
+    commit = api.upload_folder(repo_id="alice/lewm_tiny", folder_path=str(merged), repo_type="model")
+    api.create_tag("alice/lewm_tiny", tag="v1", repo_type="model")
+    results = evaluate({"hub": "alice/lewm_tiny@v1", "local": str(merged)}, {"val": "alice/field_val"},
+                       tmp_path / "out", EvalOptions(metrics=("vo", "rollout"), n_bootstrap=20))
+    info = results["models"]["hub"]
+    assert (info["location"], info["revision"], info["local"]) == ("alice/lewm_tiny", "v1", False)
+    assert info["commit"] == commit.oid
+    assert results["datasets"]["val"]["local"] is False and results["datasets"]["val"]["n_frames"] == 3 * N_FRAMES
+    # the same weights give the same numbers whether they come from the Hub or from the folder
+    vo = results["metrics"]["vo"]
+    assert vo["hub"]["val"]["mse"]["value"] == pytest.approx(vo["local"]["val"]["mse"]["value"], rel=1e-6)

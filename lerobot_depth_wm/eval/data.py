@@ -23,7 +23,7 @@ import torch
 import torch.nn.functional as F
 from tqdm import tqdm
 
-from lerobot_depth_wm.errors import CheckpointError, ConfigError, DepthWMError, HubError
+from lerobot_depth_wm.errors import CheckpointError, ConfigError, DepthWMError
 from lerobot_depth_wm.video_backend import DEFAULT_VIDEO_BACKEND, quiet_torchcodec_probe
 
 RGB_KEY = "observation.images.rgb"
@@ -75,19 +75,6 @@ def parse_source(spec: str, default_revision: str | None = None, what: str = "--
             f"{what} {spec!r}: {target!r} is neither an existing folder nor a Hub repo id (owner/name[@revision])."
         )
     return Source(name, repo, False, revision or default_revision)
-
-
-def _hub_snapshot(source: Source, repo_type: str) -> Path:
-    from huggingface_hub import snapshot_download
-    from huggingface_hub.errors import HfHubHTTPError, LocalEntryNotFoundError, RepositoryNotFoundError, RevisionNotFoundError
-
-    try:
-        return Path(snapshot_download(source.location, repo_type=repo_type, revision=source.revision))
-    except (RepositoryNotFoundError, RevisionNotFoundError, LocalEntryNotFoundError, HfHubHTTPError, OSError) as err:
-        raise HubError(
-            f"Downloading {repo_type} {source.location!r} (revision {source.revision or 'main'}) for {source.name!r}: "
-            f"{err}. Check the repo id and revision, your login (`hf auth login`) and network, or pass a local folder."
-        ) from err
 
 
 def _hub_commit(source: Source, repo_type: str) -> str | None:
@@ -331,7 +318,12 @@ def load_policy(source: Source, device: str | None = None) -> EvalModel:
 
     from lerobot_depth_wm.modeling_depth_lewm import DepthLewmPolicy
 
-    path = Path(source.location) if source.is_local else _hub_snapshot(source, "model")
+    if source.is_local:
+        path = Path(source.location)
+    else:  # safe download: safetensors/JSON/Markdown only, merged weights, strict load check
+        from lerobot_depth_wm.hub import pull_pretrained
+
+        path = pull_pretrained(source.location, revision=source.revision)
     if (path / "pretrained_model" / "config.json").is_file():
         path = path / "pretrained_model"  # a lerobot-train checkpoint step folder
     missing = [n for n in ("config.json", "model.safetensors", "policy_preprocessor.json") if not (path / n).is_file()]
