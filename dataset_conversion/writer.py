@@ -1,0 +1,190 @@
+"""LeRobotDataset v3.0 writing: the feature schema, episode writing, and atomic publication of the output.
+
+Nothing half-written: every dataset is built under a hidden staging sibling of the target
+(`<parent>/.<name>.partial/`) and appears at `--root` only through a final `os.rename` once it is complete
+(finalized, metadata written). A dataset counts as complete when `meta/info.json` exists; such a target is
+never overwritten. A staging folder left by an interrupted run is deleted and rebuilt on the next run.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import logging
+import os
+import shutil
+from pathlib import Path
+
+import numpy as np
+
+from dataset_conversion.depth import depth_encoder_config
+from dataset_conversion.errors import ConversionError
+from dataset_conversion.poses import ACTION_NAMES, DELTA_POSE_NAMES, STATE_NAMES
+
+RGB_KEY = "observation.images.rgb"
+DEPTH_KEY = "observation.images.depth"
+STATE_KEY = "observation.state"
+ACTION_KEY = "action"
+DELTA_POSE_KEY = "delta_pose"
+STAMP_KEY = "source_stamp_ns"  # original sensor stamp of the frame (int64 ns); `timestamp` is frame_index / fps
+CONVERSION_FILE = "meta/conversion.json"  # source, settings, depth convention, per-episode intrinsics
+VIDEO_BACKEND = "pyav"  # torchcodec cannot load without system FFmpeg here; PyAV bundles its own
+
+
+def features(image_size: int) -> dict:
+    """The dataset contract of docs/architecture.md (one schema for every source)."""
+    hwc = ["height", "width", "channels"]
+    return {
+        RGB_KEY: {"dtype": "video", "shape": (image_size, image_size, 3), "names": hwc},
+        DEPTH_KEY: {"dtype": "video", "shape": (image_size, image_size, 1), "names": hwc, "info": {"is_depth_map": True}},
+        STATE_KEY: {"dtype": "float32", "shape": (7,), "names": STATE_NAMES},
+        ACTION_KEY: {"dtype": "float32", "shape": (3,), "names": ACTION_NAMES},
+        DELTA_POSE_KEY: {"dtype": "float32", "shape": (6,), "names": DELTA_POSE_NAMES},
+        STAMP_KEY: {"dtype": "int64", "shape": (1,), "names": None},
+    }
+
+
+@contextlib.contextmanager
+def quiet_encoders():
+    """Silence SVT-AV1 banners and libav info lines while encoding (x265 is quietened by its params)."""
+    import av.logging
+    import datasets
+
+    bars = datasets.is_progress_bar_enabled()
+    datasets.disable_progress_bars()  # the per-episode "Map" bars of HF datasets
+    old_env = os.environ.get("SVT_LOG")
+    os.environ["SVT_LOG"] = "1"  # SVT-AV1: errors only
+    old_level = av.logging.get_level()
+    av.logging.set_level(av.logging.ERROR)
+    lerobot_logger = logging.getLogger("lerobot")
+    old_log = lerobot_logger.level
+    lerobot_logger.setLevel(max(old_log, logging.WARNING))
+    try:
+        yield
+    finally:
+        if bars:
+            datasets.enable_progress_bars()
+        av.logging.set_level(old_level)
+        lerobot_logger.setLevel(old_log)
+        if old_env is None:
+            os.environ.pop("SVT_LOG", None)
+        else:
+            os.environ["SVT_LOG"] = old_env
+
+
+class EpisodeWriter:
+    """One LeRobotDataset being written (created lazily on the first episode, so empty shards make no dataset)."""
+
+    def __init__(self, repo_id: str, root: Path, fps: int, image_size: int, robot_type: str | None):
+        self.repo_id, self.root, self.fps, self.image_size, self.robot_type = repo_id, Path(root), fps, image_size, robot_type
+        self.dataset = None
+        self.episodes = 0
+        self.frames = 0
+
+    def _open(self):
+        from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+        self.dataset = LeRobotDataset.create(
+            repo_id=self.repo_id,
+            fps=self.fps,
+            features=features(self.image_size),
+            root=self.root,
+            robot_type=self.robot_type,
+            use_videos=True,
+            depth_encoder=depth_encoder_config(),
+            video_backend=VIDEO_BACKEND,
+        )
+
+    def add_frame(self, frame: dict) -> None:
+        if self.dataset is None:
+            self._open()
+        self.dataset.add_frame(frame)
+
+    def save_episode(self) -> None:
+        self.dataset.save_episode(parallel_encoding=False)  # parallelism comes from episode workers
+        self.episodes += 1
+        self.frames = self.dataset.meta.total_frames
+
+    def discard_episode(self) -> None:
+        """Drop the frames buffered for an episode that failed half-way (--on-error skip-episode)."""
+        if self.dataset is not None:
+            self.dataset.clear_episode_buffer()
+
+    def finalize(self) -> bool:
+        """Finish the files; returns False when no episode was written (nothing on disk)."""
+        if self.dataset is None:
+            return False
+        self.dataset.finalize()
+        return True
+
+
+# ----------------------------------------------------------------------------------------------- atomic output
+def is_complete(root: Path) -> bool:
+    return (Path(root) / "meta" / "info.json").is_file()
+
+
+def staging_dir(root: Path) -> Path:
+    root = Path(root).absolute()
+    return root.parent / f".{root.name}.partial"
+
+
+def check_target(root: Path, what: str = "--root") -> None:
+    """Refuse to overwrite: a complete dataset or any non-empty folder at the target is an error."""
+    root = Path(root)
+    if is_complete(root):
+        raise ConversionError(
+            f"{root}: a complete dataset already exists ({what}). Choose another {what} or delete it to convert again."
+        )
+    if root.exists() and (not root.is_dir() or any(root.iterdir())):
+        raise ConversionError(f"{root}: exists and is not empty ({what}). Choose a new folder; nothing was written.")
+
+
+def start_staging(root: Path) -> Path:
+    """A fresh staging folder next to the target (a leftover from an interrupted run is removed)."""
+    stage = staging_dir(root)
+    if stage.exists():
+        shutil.rmtree(stage)
+    stage.mkdir(parents=True)
+    return stage
+
+
+def publish(built: Path, root: Path) -> None:
+    """Move a complete dataset into place in one rename (same filesystem: the staging folder is a sibling)."""
+    root = Path(root)
+    if root.is_dir() and not any(root.iterdir()):
+        root.rmdir()
+    root.parent.mkdir(parents=True, exist_ok=True)
+    os.rename(built, root)
+
+
+def write_conversion_metadata(root: Path, record: dict) -> None:
+    path = Path(root) / CONVERSION_FILE
+    path.write_text(json.dumps(record, indent=1, default=_json_default))
+
+
+def _json_default(obj):
+    if isinstance(obj, np.generic):
+        return obj.item()
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    if isinstance(obj, Path):
+        return str(obj)
+    raise TypeError(f"not JSON serialisable: {type(obj)}")
+
+
+def merge_shards(shards: list[Path], repo_id: str, out: Path) -> None:
+    """Concatenate shard datasets (in order) into one dataset at `out` with LeRobot's aggregate_datasets."""
+    if len(shards) == 1:
+        os.rename(shards[0], out)
+        return
+    from lerobot.datasets.aggregate import aggregate_datasets
+
+    with quiet_encoders():
+        aggregate_datasets(
+            repo_ids=[f"{repo_id}_shard{i}" for i in range(len(shards))],
+            aggr_repo_id=repo_id,
+            roots=list(shards),
+            aggr_root=out,
+        )
+    for s in shards:
+        shutil.rmtree(s, ignore_errors=True)
