@@ -7,7 +7,6 @@ import json
 import pytest
 
 from conftest import REPO_ROOT, TINY_MODEL
-from eval_fixtures import make_contract_dataset
 from lerobot_depth_wm.errors import ConfigError
 from lerobot_depth_wm.eval import compare
 
@@ -70,11 +69,21 @@ def test_variant_commands_differ_only_by_the_variant_arguments(tmp_path):
 
 
 @pytest.mark.slow
-def test_compare_trains_exports_merged_and_evaluates(tmp_path):
-    field = make_contract_dataset(tmp_path / "field", style="field", n_episodes=3, n_frames=24, seed=0)
-    offroad = make_contract_dataset(tmp_path / "offroad", style="offroad", n_episodes=3, n_frames=24, seed=1)
-    config = _tiny_config(tmp_path, field, offroad)
+def test_compare_converts_trains_exports_merged_and_evaluates(tmp_path):
+    """The whole chain on the converter's synthetic domains: train on field, evaluate on field_val + offroad."""
+    data = tmp_path / "data"
+    config = _tiny_config(tmp_path, data / "field", data / "offroad")
+    conv = {"source": "synthetic", "image_size": 32, "workers": 1, "progress": False}
+    config["datasets"]["field"]["convert"] = {
+        **conv, "val_episodes": 2, "synthetic": {"domain": "field", "n_episodes": 5, "n_frames": 24, "image_size": 32}}
+    config["datasets"]["offroad"]["convert"] = {
+        **conv, "synthetic": {"domain": "offroad", "n_episodes": 3, "n_frames": 24, "image_size": 32, "seed": 1}}
+    config["datasets"]["field_val"] = {"root": str(data / "field_val"), "repo_id": "local/field_val"}
+    config["evaluate"]["datasets"] = ["field_val", "offroad"]
+    config["evaluate"]["options"]["probe_train"] = "field_val"
     results = compare.run_comparison(config)
+    assert set(results["datasets"]) == {"field_val", "offroad"}
+    assert results["datasets"]["field_val"]["n_episodes"] == 2
     out = tmp_path / "cmp"
     for variant in ("vanilla", "depth_reg"):
         exported = json.loads((out / "export" / variant / "config.json").read_text())

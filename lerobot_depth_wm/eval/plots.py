@@ -13,6 +13,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.patches import Ellipse  # noqa: E402
+from matplotlib.ticker import MaxNLocator  # noqa: E402
 
 DPI = 110
 
@@ -31,6 +32,8 @@ def _save(fig, path: Path) -> Path:
 def plot_subspace(per_model: dict[str, dict], pair: str, path: Path) -> Path:
     """Principal-subspace overlap and mean principal angle vs k (one line per model), with the floor."""
     fig, (ax_o, ax_a) = plt.subplots(1, 2, figsize=(11, 4))
+    for ax in (ax_o, ax_a):
+        ax.xaxis.set_major_locator(MaxNLocator(integer=True))
     for color, (model, g) in zip(_colors(len(per_model)), per_model.items()):
         s = g["subspace"]
         ax_o.plot(s["k"], s["overlap"], color=color, label=model)
@@ -98,6 +101,7 @@ def plot_rollout(per_model: dict[str, dict], datasets: list[str], path: Path) ->
                     ax.errorbar([h], [e["value"]], yerr=[[e["value"] - e["ci_low"]], [e["ci_high"] - e["value"]]],
                                 color=color, marker=marker, capsize=3, ls="none")
         ax.set(xlabel="horizon h (model steps)", ylabel="cosine similarity", title=f"Rollout fidelity — {d}")
+        ax.xaxis.set_major_locator(MaxNLocator(integer=True))
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7)
     return _save(fig, path)
@@ -123,6 +127,7 @@ def plot_surprise(per_model: dict[str, object], dataset: str, path: Path) -> Pat
             acc = (s.perturbed[t] > s.plausible).mean()
             ax.set_title(f"{m}: {t}\nsep {sep:.3g}, acc {acc:.2f}", fontsize=9)
             ax.set_xlabel("surprise (latent MSE)", fontsize=8)
+            ax.set_ylabel("density", fontsize=8)
             ax.tick_params(labelsize=7)
             ax.legend(fontsize=7)
     fig.suptitle(f"Surprise distributions — {dataset}")
