@@ -142,8 +142,9 @@ class DepthLewmPolicy(PreTrainedPolicy):
         if self.model.state_encoder is not None:
             states = self._require(batch, OBS_STATE, "use_state=True needs `observation.state`.")[:, :N]
 
-        z = self.model.encode(rgb)  # (B, T, D)
-        pred = self.model.predict(z[:, :N], blocks, states)  # (B, N, D)
+        # Padded frames are encoded (one batched call) but enter no loss and no BatchNorm statistics.
+        z = self.model.encode(rgb, mask=frame_valid)  # (B, T, D)
+        pred = self.model.predict(z[:, :N], blocks, states, mask=pred_valid)  # (B, N, D)
         pred_loss = prediction_loss(pred, z[:, 1:], pred_valid)
         sigreg_loss = self.sigreg(z, frame_valid, step=step)
         loss = pred_loss + cfg.sigreg_weight * sigreg_loss
@@ -164,30 +165,44 @@ class DepthLewmPolicy(PreTrainedPolicy):
             self.model.check_images(depth, cfg.depth_key)
             depth_valid = frame_valid & ~batch.get(f"{cfg.depth_key}_is_pad", no_pad).bool()
             with torch.no_grad():  # teacher branch: stop-gradient, BatchNorm running stats untouched
-                z_depth = self.model.encode(depth, update_stats=False)
+                z_depth = self.model.encode(depth, update_stats=False, mask=depth_valid)
             depth_loss = depth_alignment_loss(z, z_depth, depth_valid)
             loss = loss + cfg.depth_weight * depth_loss
             terms["depth_loss"] = depth_loss
 
         with torch.no_grad():  # collapse monitor on the real frames
-            flat = z.detach().float()[frame_valid]  # (n, D)
+            flat = torch.nan_to_num(z.detach().float()[frame_valid])  # (n, D); NaN is reported below
             terms["latent_std"] = flat.std(0).mean() if flat.shape[0] > 1 else flat.new_zeros(())
             terms["effective_rank"] = effective_rank(flat) if flat.shape[0] > 1 else flat.new_zeros(())
             finite = torch.stack([torch.isfinite(rgb).all(), torch.isfinite(actions).all(), torch.isfinite(loss.detach())])
         values = torch.stack([v.detach().float() for v in terms.values()]).tolist()  # one device sync
         finite_flags = finite.tolist()
         if not all(finite_flags):
-            where = [name for name, ok in zip((cfg.rgb_key, ACTION, "loss"), finite_flags, strict=True) if not ok]
-            raise BatchError(
-                f"NaN/inf at training step {step + 1} in {where} (episode_index "
-                f"{batch.get('episode_index', 'unknown')}). Training stops before the optimizer step, so no "
-                "checkpoint holds NaN weights. Fix the data (the converter's validation names bad frames) or "
-                "lower --policy.optimizer_lr if only the loss is non-finite."
-            )
+            raise BatchError(self._non_finite_message(batch, step, {cfg.rgb_key: rgb, ACTION: actions}, finite_flags[-1]))
         if self.training:
             self.train_step += 1
         logs = dict(zip(terms, values, strict=True))
         return loss, logs
+
+    @staticmethod
+    def _non_finite_message(batch: dict, step: int, inputs: dict[str, Tensor], loss_finite: bool) -> str:
+        for key, value in inputs.items():
+            bad_rows = (~torch.isfinite(value.flatten(1))).any(1)
+            if bad_rows.any():
+                rows = bad_rows.nonzero().flatten().tolist()
+                where = ", ".join(
+                    f"{name} {batch[name][rows].tolist()}" for name in ("episode_index", "index") if name in batch
+                )
+                return (
+                    f"NaN/inf at training step {step + 1} in `{key}` (batch rows {rows}{'; ' + where if where else ''}). "
+                    "Training stops before the optimizer step, so no checkpoint holds NaN weights. Fix or drop those "
+                    "frames in the dataset (the converter's validation names bad frames)."
+                )
+        return (
+            f"The loss became NaN/inf at training step {step + 1} with finite inputs"
+            f"{' (loss is ' + ('finite' if loss_finite else 'non-finite') + ')'}. Training stops before the optimizer "
+            "step, so no checkpoint holds NaN weights. Lower --policy.optimizer_lr or resume from the last checkpoint."
+        )
 
     # Planning ------------------------------------------------------------------------------------------
     def _current_frame(self, batch: dict[str, Tensor], key: str) -> Tensor:

@@ -102,9 +102,10 @@ class Predictor(nn.Module):
             if isinstance(m, RepLinear):
                 m.reset_branch()
 
-    def forward(self, z: Tensor, c: Tensor) -> Tensor:
+    def forward(self, z: Tensor, c: Tensor, mask: Tensor | None = None) -> Tensor:
+        """mask: (B, n) bool, positions whose output is trained (BatchNorm statistics from these only)."""
         n = z.shape[1]
         x = z + self.pos_embed[:, :n].to(z.dtype)  # (B, n, D)
         for block in self.blocks:
             x = block(x, c)
-        return self.projector(self.norm(x))  # (B, n, D)
+        return self.projector(self.norm(x), mask=mask)  # (B, n, D)

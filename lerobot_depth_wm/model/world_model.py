@@ -100,12 +100,15 @@ class LeWorldModel(nn.Module):
         if not images.is_floating_point():
             raise BatchError(f"`{name}` has dtype {images.dtype}; expected float RGB in [0, 1] (divide uint8 by 255).")
 
-    def encode(self, images: Tensor, update_stats: bool = True) -> Tensor:
-        """(B, T, 3, H, W) -> (B, T, D): every frame through encoder + projector in one batched call."""
+    def encode(self, images: Tensor, update_stats: bool = True, mask: Tensor | None = None) -> Tensor:
+        """(B, T, 3, H, W) -> (B, T, D): every frame through encoder + projector in one batched call.
+
+        `mask` (B, T) marks real frames (projector BatchNorm statistics); see Projector.forward.
+        """
         self.check_images(images)
         B, T = images.shape[:2]
         h = self.encoder(images.flatten(0, 1))  # (B*T, width)
-        return self.projector(h, update_stats=update_stats).view(B, T, -1)  # (B, T, D)
+        return self.projector(h, update_stats=update_stats, mask=mask).view(B, T, -1)  # (B, T, D)
 
     def condition(self, action_blocks: Tensor, states: Tensor | None = None) -> Tensor:
         """(B, n, fA) [+ (B, n, S)] -> (B, n, D) per-step conditioning."""
@@ -122,8 +125,12 @@ class LeWorldModel(nn.Module):
             c = c + self.state_encoder(states)
         return c
 
-    def predict(self, latents: Tensor, action_blocks: Tensor, states: Tensor | None = None) -> Tensor:
-        """(B, n, D), (B, n, fA) -> (B, n, D): position i predicts latent i+1 (causal, teacher-forced)."""
+    def predict(
+        self, latents: Tensor, action_blocks: Tensor, states: Tensor | None = None, mask: Tensor | None = None
+    ) -> Tensor:
+        """(B, n, D), (B, n, fA) -> (B, n, D): position i predicts latent i+1 (causal, teacher-forced).
+
+        `mask` (B, n) marks the positions that are trained on (BatchNorm statistics in training)."""
         n = latents.shape[1]
         if n > self.history_size:
             raise BatchError(f"predict got {n} latents; the predictor accepts at most history_size={self.history_size}.")
@@ -132,7 +139,7 @@ class LeWorldModel(nn.Module):
                 f"predict needs one action block per latent: latents {tuple(latents.shape)}, action blocks "
                 f"{tuple(action_blocks.shape)}."
             )
-        return self.predictor(latents, self.condition(action_blocks, states))
+        return self.predictor(latents, self.condition(action_blocks, states), mask=mask)
 
     def rollout(self, latents: Tensor, action_blocks: Tensor, horizon: int) -> Tensor:
         """(B, n, D), (B, n + h - 1, fA) -> (B, h, D), autoregressive, keeping the last n latents as context."""

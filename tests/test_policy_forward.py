@@ -1,0 +1,118 @@
+"""Training forward on real LeRobotDataset batches: loss terms, gradients, padding, bad input."""
+
+import pytest
+import torch
+
+from lerobot_depth_wm.errors import BatchError
+
+RGB, DEPTH = "observation.images.rgb", "observation.images.depth"
+
+
+def test_forward_logs_every_term_and_trains(tiny_rgbd, policy_kit):
+    kit = policy_kit(tiny_rgbd)
+    policy = kit.policy.train()
+    batch = kit.batch([0, 3, 5, 20])
+    assert batch[RGB].shape == (4, 4, 3, 32, 32) and batch[DEPTH].shape == (4, 4, 3, 32, 32)
+    loss, logs = policy.forward(batch)
+    assert set(logs) == {"pred_loss", "sigreg_loss", "depth_loss", "latent_std", "effective_rank"}
+    assert all(isinstance(v, float) for v in logs.values())
+    cfg = policy.config
+    expected = logs["pred_loss"] + cfg.sigreg_weight * logs["sigreg_loss"] + cfg.depth_weight * logs["depth_loss"]
+    assert loss.item() == pytest.approx(expected, rel=1e-5)
+    assert int(policy.train_step) == 1
+    opt = torch.optim.AdamW(policy.get_optim_params(), lr=1e-3)
+    first = loss.item()
+    for _ in range(8):
+        opt.zero_grad()
+        loss, _ = policy.forward(batch)
+        loss.backward()
+        opt.step()
+    assert loss.item() < first
+
+
+def test_depth_branch_gets_no_gradient_and_rgb_branch_does(tiny_rgbd, policy_kit):
+    kit = policy_kit(tiny_rgbd, sigreg_weight=0.0)
+    policy = kit.policy.train()
+    batch = kit.batch()
+    rgb = batch[RGB].clone().requires_grad_()
+    depth = batch[DEPTH].clone().requires_grad_()
+    loss, _ = policy.forward({**batch, RGB: rgb, DEPTH: depth})
+    loss.backward()
+    assert depth.grad is None  # stop-gradient teacher
+    assert rgb.grad is not None and rgb.grad.abs().sum() > 0
+    # The depth term alone moves the encoder through the RGB path only.
+    policy.zero_grad()
+    rgb2 = batch[RGB].clone().requires_grad_()
+    z = policy.model.encode(rgb2)
+    with torch.no_grad():
+        zd = policy.model.encode(depth.detach(), update_stats=False)
+    from lerobot_depth_wm.losses import depth_alignment_loss
+
+    depth_alignment_loss(z, zd).backward()
+    assert rgb2.grad.abs().sum() > 0
+
+
+def test_vanilla_trains_without_a_depth_key(tiny_rgb, policy_kit):
+    kit = policy_kit(tiny_rgb, replinear_rank=0)
+    batch = kit.batch()
+    assert DEPTH not in batch
+    loss, logs = kit.policy.train().forward(batch)
+    assert "depth_loss" not in logs and torch.isfinite(loss)
+
+
+def test_padded_frames_never_train(tiny_rgbd, policy_kit):
+    kit = policy_kit(tiny_rgbd, predictor_dropout=0.0)
+    policy = kit.policy.train()
+    batch = kit.batch([0, 1, 2, 3])
+    pad = torch.zeros(4, 4, dtype=torch.bool)
+    pad[0, 3] = True  # the last frame of clip 0 lies past its episode end
+    action_pad = torch.zeros(4, 3, dtype=torch.bool)
+    action_pad[0, 2] = True
+    padded = {**batch, f"{RGB}_is_pad": pad, f"{DEPTH}_is_pad": pad, "action_is_pad": action_pad}
+    torch.manual_seed(0)
+    loss_a, logs_a = policy.forward(padded)
+    policy.train_step.zero_()
+    garbage = {k: v.clone() if torch.is_tensor(v) else v for k, v in padded.items()}
+    garbage[RGB][0, 3] = torch.rand_like(garbage[RGB][0, 3])
+    garbage[DEPTH][0, 3] = torch.rand_like(garbage[DEPTH][0, 3])
+    garbage["action"][0, 2] = 5.0
+    torch.manual_seed(0)
+    loss_b, logs_b = policy.forward(garbage)
+    torch.testing.assert_close(loss_b, loss_a)  # garbage in padded frames / actions changes nothing
+    assert logs_a == pytest.approx(logs_b)
+    unmasked = {**garbage, f"{RGB}_is_pad": torch.zeros_like(pad), f"{DEPTH}_is_pad": torch.zeros_like(pad),
+                "action_is_pad": torch.zeros_like(action_pad)}
+    policy.train_step.zero_()
+    loss_c, _ = policy.forward(unmasked)
+    assert abs(loss_c.item() - loss_a.item()) > 1e-3  # ... while it would if it were not masked
+
+
+def test_bad_inputs_raise_batch_errors(tiny_rgbd, policy_kit):
+    kit = policy_kit(tiny_rgbd)
+    policy = kit.policy.train()
+    batch = kit.batch()
+    no_depth = {k: v for k, v in batch.items() if k != DEPTH}
+    with pytest.raises(BatchError, match=r"observation.images.depth.*--policy.depth_weight=0"):
+        policy.forward(no_depth)
+    small = {**batch, RGB: batch[RGB][..., :16, :16]}
+    with pytest.raises(BatchError, match=r"\(4, 4, 3, 16, 16\).*image_size=32.*--policy.image_size=16"):
+        policy.forward(small)
+    wrong_action = {**batch, "action": torch.zeros(4, 3, 5)}
+    with pytest.raises(BatchError, match=r"`action` has dimension 5.*action_dim=3"):
+        policy.forward(wrong_action)
+    raw_depth = {**batch, DEPTH: batch[DEPTH][:, :, :1]}
+    with pytest.raises(BatchError, match="preprocessor"):
+        policy.forward(raw_depth)
+    policy.forward(batch)
+    policy.forward(batch)
+    nan = {**batch, "action": batch["action"].clone()}
+    nan["action"][1, 0, 0] = float("nan")
+    params_before = [p.detach().clone() for p in policy.parameters()]
+    with pytest.raises(BatchError, match=r"NaN/inf at training step 3 in `action` \(batch rows \[1\]; episode_index \[0\], index \[1\]\)"):
+        policy.forward(nan)
+    assert int(policy.train_step) == 2  # the failed step is not counted
+    assert all(torch.equal(a, b) for a, b in zip(params_before, policy.parameters(), strict=True))
+    inf = {**batch, RGB: batch[RGB].clone()}
+    inf[RGB][0, 0, 0, 0, 0] = float("inf")
+    with pytest.raises(BatchError, match=r"observation.images.rgb"):
+        policy.forward(inf)
