@@ -118,9 +118,12 @@ def test_surprise_separation_is_zero_for_perturbations_the_model_cannot_see():
 def test_surprise_teleport_targets_are_far_and_in_episode():
     episodes = np.repeat([0, 1], [60, 40])
     clips = make_clips(episodes, n_steps=4, n_blocks=3, frameskip=1)
-    targets = surprise.teleport_targets(clips, episodes, min_gap=20, seed=0)
-    assert np.all(np.abs(targets - clips.frames[:, -1]) >= 20)
+    targets, fallbacks = surprise.teleport_targets(clips, episodes, min_gap=20, seed=0)
+    assert np.all(np.abs(targets - clips.frames[:, -1]) >= 20) and fallbacks == 0
     assert np.all(episodes[targets] == clips.episode)
+    # a gap longer than the episodes: the farthest frame, counted
+    targets, fallbacks = surprise.teleport_targets(clips, episodes, min_gap=1000, seed=0)
+    assert fallbacks == len(clips) and np.all(episodes[targets] == clips.episode)
 
 
 def test_image_perturbations():

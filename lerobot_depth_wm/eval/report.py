@@ -128,7 +128,9 @@ def _perturbation_tables(results: dict) -> str:
                         cells[m] = None
                 rows.append(Row(f"{t} {label}", UP, cells))
         n = {m: r.get(m, {}).get(d, {}).get("n_clips") for m in models}
-        parts += [f"### {d}", "", markdown_table(rows, models), "", f"Clips per model: {n}.", ""]
+        fb = {m: r.get(m, {}).get(d, {}).get("teleport_fallbacks") for m in models}
+        parts += [f"### {d}", "", markdown_table(rows, models), "",
+                  f"Clips per model: {n}; teleports closer than the minimum gap (episode too short): {fb}.", ""]
     return "\n".join(parts)
 
 

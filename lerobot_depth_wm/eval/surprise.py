@@ -88,17 +88,23 @@ def image_perturbations(settings: SurpriseSettings) -> dict:
     }
 
 
-def teleport_targets(clips: Clips, episode_index: np.ndarray, min_gap: int, seed: int = 0) -> np.ndarray:
-    """(m,) dataset row of a frame of the same episode >= min_gap frames from each clip's target."""
+def teleport_targets(clips: Clips, episode_index: np.ndarray, min_gap: int, seed: int = 0) -> tuple[np.ndarray, int]:
+    """(m,) dataset row of a frame of the same episode >= min_gap frames from each clip's target, and the
+    number of clips whose episode is too short for that gap (they get the farthest frame instead)."""
     bounds = episode_bounds(episode_index)
     rng = np.random.default_rng(seed)
     out = np.empty(len(clips), dtype=np.int64)
+    fallbacks = 0
     for k, (target, ep) in enumerate(zip(clips.frames[:, -1], clips.episode)):
         a, b = bounds[int(ep)]
         rows = np.arange(a, b)
         far = rows[np.abs(rows - target) >= min_gap]
-        out[k] = rng.choice(far) if len(far) else rows[np.argmax(np.abs(rows - target))]
-    return out
+        if len(far):
+            out[k] = rng.choice(far)
+        else:
+            out[k] = rows[np.argmax(np.abs(rows - target))]
+            fallbacks += 1
+    return out, fallbacks
 
 
 # ------------------------------------------------------------------------------------------------- metrics
@@ -116,6 +122,7 @@ class SurpriseScores:
     episode: np.ndarray
     settings: dict = field(default_factory=dict)
     n_skipped_episodes: int = 0
+    n_teleport_fallbacks: int = 0
 
 
 def _metrics(plausible: np.ndarray, perturbed: np.ndarray, groups: np.ndarray, **kw) -> dict[str, Estimate]:
@@ -146,6 +153,7 @@ def surprise_metrics(scores: SurpriseScores, *, n_bootstrap: int = 1000, seed: i
         "per_type": per_type,
         "n_clips": int(len(scores.plausible)),
         "skipped_episodes": int(scores.n_skipped_episodes),
+        "teleport_fallbacks": int(scores.n_teleport_fallbacks),  # clips whose episode is shorter than the gap
         "settings": scores.settings,
     }
 
@@ -165,7 +173,7 @@ def compute_surprise(encoded, model, settings: SurpriseSettings, batch_size: int
         stride=settings.stride, max_clips=settings.max_clips, seed=settings.seed,
     )
     latents = encoded.latents["rgb"]  # (rows, D)
-    teleport = teleport_targets(clips, encoded.episode_index, settings.teleport_min_gap, settings.seed)
+    teleport, fallbacks = teleport_targets(clips, encoded.episode_index, settings.teleport_min_gap, settings.seed)
     plausible, perturbed = [], {t: [] for t in PERTURBATIONS}
     for lo in range(0, len(clips), batch_size):
         frames = clips.frames[lo : lo + batch_size]  # (b, N + 1)
@@ -187,4 +195,5 @@ def compute_surprise(encoded, model, settings: SurpriseSettings, batch_size: int
         episode=clips.episode,
         settings=settings.to_dict(),
         n_skipped_episodes=len(clips.skipped_episodes),
+        n_teleport_fallbacks=fallbacks,
     )
