@@ -276,5 +276,6 @@ def test_lerobot_train_push_uploads_the_same_merged_repo_as_depth_wm_push(local_
     assert proc.returncode == 0, proc.stderr[-4000:]
     from_cli = local_hub.server.files("alice/cli")
     assert from_cli.keys() == trained.keys()
-    for name, data in trained.items():  # the card differs only by the repo id it names
-        assert from_cli[name].replace(b"alice/cli", b"alice/trained") == data, f"{name} differs between the two pushes"
+    for name, data in trained.items():  # the card differs only by the repo it names
+        renamed = from_cli[name].replace(b"alice/cli", b"alice/trained").replace(b"model_name: cli", b"model_name: trained")
+        assert renamed == data, f"{name} differs between the two pushes"
