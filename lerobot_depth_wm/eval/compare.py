@@ -26,7 +26,6 @@ from __future__ import annotations
 import argparse
 import os
 import shlex
-import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -35,9 +34,6 @@ import yaml
 
 from lerobot_depth_wm.errors import ConfigError, DepthWMError
 from lerobot_depth_wm.eval.suite import evaluate, options_from_dict
-
-PROCESSOR_GLOBS = ("policy_preprocessor*", "policy_postprocessor*", "train_config.json")
-
 
 class CompareError(DepthWMError):
     """A step of `depth-wm compare` failed (training subprocess, export, missing dataset)."""
@@ -181,23 +177,12 @@ def train_variant(config: dict, variant: str, log=print, dry_run: bool = False) 
 
 
 def export_variant(checkpoint: Path, out: Path, log=print) -> Path:
-    """Merge the RepLinear branches and write config, weights and processors to `out` (atomically)."""
+    """Merged export of a variant (`lerobot_depth_wm.export.export_checkpoint`), reused when present."""
     if (out / "model.safetensors").is_file() and (out / "policy_preprocessor.json").is_file():
         return out
-    import lerobot_depth_wm  # noqa: F401
-    from lerobot_depth_wm.export import merge_policy
-    from lerobot_depth_wm.modeling_depth_lewm import DepthLewmPolicy
+    from lerobot_depth_wm.export import export_checkpoint
 
-    stage = out.parent / f".{out.name}.partial"
-    shutil.rmtree(stage, ignore_errors=True)
-    merged = merge_policy(DepthLewmPolicy.from_pretrained(str(checkpoint)))
-    merged.save_pretrained(stage)
-    for pattern in PROCESSOR_GLOBS:
-        for f in checkpoint.glob(pattern):
-            shutil.copy2(f, stage / f.name)
-    if out.exists():
-        shutil.rmtree(out)
-    os.replace(stage, out)
+    export_checkpoint(checkpoint, out, overwrite=True)
     log(f"[compare] exported {checkpoint} -> {out} (merged)")
     return out
 
