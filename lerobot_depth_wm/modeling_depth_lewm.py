@@ -297,7 +297,7 @@ class DepthLewmPolicy(PreTrainedPolicy):
         kwargs.pop("strict", None)
         model_id = str(pretrained_name_or_path)
         if os.path.isdir(model_id):
-            _check_local_folder(Path(model_id))
+            check_pretrained_folder(Path(model_id))
         if config is None:
             config = PreTrainedConfig.from_pretrained(
                 model_id,
@@ -340,7 +340,8 @@ class DepthLewmPolicy(PreTrainedPolicy):
         return model
 
 
-def _check_local_folder(folder: Path) -> None:
+def check_pretrained_folder(folder: Path) -> None:
+    """Raise CheckpointError unless `folder` has a depth_lewm config.json and safetensors weights."""
     config_file = folder / "config.json"
     if not config_file.is_file():
         raise CheckpointError(
