@@ -76,6 +76,7 @@ def table_rows(results: dict) -> list[Row]:
     for d in datasets:
         if "vo" in r:
             rows.append(Row(f"VO probe MSE — {d}", DOWN, cells(lambda m: r["vo"][m][d]["mse"])))
+            rows.append(Row(f"VO probe MSE, raw units — {d}", DOWN, cells(lambda m: r["vo"][m][d]["mse_raw"])))
     for d in datasets:
         if "surprise" in r:
             for key, label in (("separation", "Surprise separation"), ("accuracy", "Surprise accuracy"), ("auroc", "Surprise AUROC")):

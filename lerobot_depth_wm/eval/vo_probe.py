@@ -11,7 +11,9 @@ Definition (what results.json / report.md call "VO probe MSE"):
   - lambda    chosen on the probe-training split only, by episode-grouped K-fold cross-validation
     (whole episodes per fold; contiguous frame blocks when the split has a single episode);
   - metric    mean squared error over held-out pairs and target dimensions (standardised units), with an
-    episode-level bootstrap interval. Training and test episodes are disjoint: no frame of a training
+    episode-level bootstrap interval; also in the original units (`mse_raw`) and per dimension
+    (`mse_per_dim`: a dimension nearly constant on the training split dominates the standardised MSE of
+    another domain). Training and test episodes are disjoint: no frame of a training
     episode is ever in the test set.
 """
 
@@ -28,6 +30,7 @@ DEFAULT_LAMBDAS = tuple(10.0**p for p in range(-3, 7))  # on standardised featur
 DEFAULT_TEST_FRACTION = 0.2
 DEFAULT_CV_FOLDS = 5
 CONSTANT_STD = 1e-8
+DELTA_POSE_NAMES = ("dx", "dy", "dz", "droll", "dpitch", "dyaw")
 
 
 class ProbeError(DepthWMError, ValueError):
@@ -186,8 +189,12 @@ def fit_and_evaluate(
     y_te_s = (y_te[:, dims] - y_mean[dims]) / y_std[dims]
     lam, cv = select_lambda(x_tr, y_tr_s, g_tr, lambdas, n_folds)
     model = _ridge_path(x_tr, y_tr_s, [lam])[0]
-    sq_err = ((_predict(model, x_te) - y_te_s) ** 2).mean(axis=1)  # (m,) per pair, averaged over dims
+    pred_s = _predict(model, x_te)  # (m, d) standardised
+    sq = (pred_s - y_te_s) ** 2  # (m, d)
+    sq_err = sq.mean(axis=1)  # (m,) per pair, averaged over dims
     mse = group_bootstrap(lambda idx: float(sq_err[idx].mean()), g_te, n_bootstrap=n_bootstrap, seed=seed)
+    sq_raw = ((pred_s * y_std[dims] + y_mean[dims] - y_te[:, dims]) ** 2).mean(axis=1)  # original units
+    mse_raw = group_bootstrap(lambda idx: float(sq_raw[idx].mean()), g_te, n_bootstrap=n_bootstrap, seed=seed)
     return VOProbeResult(
         mse=mse,
         lam=lam,
@@ -196,4 +203,11 @@ def fit_and_evaluate(
         train=(train.name, [int(e) for e in train_eps]),
         test=(test.name, [int(e) for e in test_eps]),
         n_train_pairs=len(x_tr),
+        extra={
+            "mse_raw": mse_raw.to_dict(),  # unstandardised (metres / radians squared), for scale
+            "mse_per_dim": {
+                (DELTA_POSE_NAMES[d] if d < len(DELTA_POSE_NAMES) else f"dim{d}"): float(v)
+                for d, v in zip(dims, sq.mean(axis=0))
+            },
+        },
     )
