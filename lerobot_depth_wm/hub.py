@@ -400,14 +400,19 @@ def stage_policy(
     train_config: TrainPipelineConfig | Path | None = None,
     processors_from: Path | None = None,
     metrics: list[CardMetric] | None = None,
+    saved_device: str | None = None,
 ) -> Path:
     """Write the repo contents for `policy` into `out_dir`: merged weights, config, train config, card.
 
     `processors_from` copies the saved pre/post processor files of a checkpoint; `train_config` is a
-    TrainPipelineConfig (end of training) or the path of a saved train_config.json (checkpoint).
+    TrainPipelineConfig (end of training) or the path of a saved train_config.json (checkpoint);
+    `saved_device` is the `device` to write into config.json (the checkpoint's, when it was loaded on
+    another device for merging).
     """
     out_dir.mkdir(parents=True, exist_ok=True)
     merged = _merged_copy(policy)
+    if saved_device is not None:
+        merged.config.device = saved_device
     merged.save_pretrained(out_dir)  # config.json (replinear_rank 0) + model.safetensors
     check_pretrained_files(out_dir, merged=True)
 
@@ -436,10 +441,14 @@ def stage_checkpoint(
     import lerobot_depth_wm  # noqa: F401  (registers the policy type)
     from lerobot_depth_wm.modeling_depth_lewm import DepthLewmPolicy
 
+    from lerobot.configs.policies import PreTrainedConfig
+
     folder = find_pretrained_dir(source)
-    check_pretrained_files(folder, merged=False)
+    raw_config = check_pretrained_files(folder, merged=False)
     metrics = card_metrics(results, model=results_model, model_dir=folder)[0] if results else None
-    policy = DepthLewmPolicy.from_pretrained(str(folder))
+    config = PreTrainedConfig.from_pretrained(str(folder))
+    config.device = "cpu"  # merge on the CPU whatever trained it; config.json keeps the checkpoint's device
+    policy = DepthLewmPolicy.from_pretrained(str(folder), config=config)
     return stage_policy(
         policy,
         out_dir,
@@ -447,6 +456,7 @@ def stage_checkpoint(
         train_config=folder / TRAIN_CONFIG_FILE,
         processors_from=folder,
         metrics=metrics,
+        saved_device=raw_config.get("device"),
     )
 
 

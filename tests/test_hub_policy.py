@@ -119,7 +119,11 @@ def test_push_to_private_repo_on_a_branch(local_hub, trained_checkpoint, tmp_pat
     from lerobot_depth_wm.hub import pull_pretrained, push_pretrained
 
     ckpt, _ = trained_checkpoint
+    config = json.loads((ckpt / "config.json").read_text())
+    (ckpt / "config.json").write_text(json.dumps({**config, "device": "cuda"}))  # trained on a GPU machine
     url = push_pretrained(ckpt, "alice/branchy", private=True, revision="exp-1")
+    remote_config = json.loads(local_hub.server.files("alice/branchy", revision="exp-1")["config.json"])
+    assert remote_config["device"] == "cuda"  # merged on this machine's CPU, the config is the checkpoint's
     repo = local_hub.server.repo("alice/branchy")
     assert repo.private and url.endswith(repo.branches["exp-1"])
     assert "model.safetensors" in local_hub.server.files("alice/branchy", revision="exp-1")
