@@ -38,8 +38,7 @@ def plot_subspace(per_model: dict[str, dict], pair: str, path: Path) -> Path:
         s = g["subspace"]
         ax_o.plot(s["k"], s["overlap"], color=color, label=model)
         ax_a.plot(s["k"], s["mean_angle_deg"], color=color, label=model)
-    any_g = next(iter(per_model.values()))["subspace"]
-    ax_o.plot(any_g["k"], any_g["overlap_floor"], "k:", lw=1, label="floor (2k−d)/k")
+    # k <= D/2 only: above it the overlap is forced up by the dimensional floor (2k - D) / k
     ax_o.set(xlabel="k (top principal directions per domain)", ylabel="subspace overlap ||U_A^T U_B||²_F / k",
              ylim=(0, 1.02), title=f"Subspace overlap — {pair}")
     ax_a.set(xlabel="k", ylabel="mean principal angle (deg)", ylim=(0, 90), title=f"Mean principal angle — {pair}")
