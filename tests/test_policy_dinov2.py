@@ -1,0 +1,33 @@
+"""The frozen DINOv2 reference encoder (transformers Dinov2Model, CLS) trains one step with the real pipeline."""
+
+import pytest
+import torch
+
+transformers = pytest.importorskip("transformers")
+
+RGB = "observation.images.rgb"
+
+
+def test_dinov2_encoder_is_frozen_and_projector_trains(tiny_rgbd, policy_kit, tmp_path):
+    config = transformers.Dinov2Config(
+        hidden_size=24, num_hidden_layers=1, num_attention_heads=2, intermediate_size=48, patch_size=8, image_size=32
+    )
+    transformers.Dinov2Model(config).save_pretrained(tmp_path / "dinov2")
+    kit = policy_kit(tiny_rgbd, encoder_type="dinov2", dinov2_path=str(tmp_path / "dinov2"))
+    policy = kit.policy.train()
+    assert policy.model.projector.fc1.in_features == 24  # DINOv2 width -> projector -> embed_dim
+    frozen = {n: p.detach().clone() for n, p in policy.model.encoder.named_parameters()}
+    assert frozen and not any(p.requires_grad for p in policy.model.encoder.parameters())
+    assert not policy.model.encoder.backbone.training
+    params = policy.get_optim_params()
+    assert all(p.requires_grad for p in params)
+    projector_before = policy.model.projector.fc1.weight.detach().clone()
+    opt = torch.optim.AdamW(params, lr=1e-3)
+    loss, logs = policy.forward(kit.batch())
+    loss.backward()
+    opt.step()
+    assert set(logs) >= {"pred_loss", "sigreg_loss", "depth_loss"}
+    assert policy.encode(kit.batch()[RGB]).shape == (4, 4, 32)
+    for name, p in policy.model.encoder.named_parameters():
+        assert torch.equal(p, frozen[name]), name
+    assert not torch.equal(policy.model.projector.fc1.weight, projector_before)
