@@ -11,7 +11,7 @@ import yaml
 pytest_plugins = ["hub_fixtures"]
 
 
-def test_converted_dataset_and_policy_evaluated_by_repo_id(local_hub, policy_kit, make_dataset, tmp_path, monkeypatch):
+def test_converted_dataset_and_policy_evaluated_by_repo_id(local_hub, policy_kit, tmp_path, monkeypatch, capsys):
     from conftest import TinyDataset
 
     from dataset_conversion.convert import convert
@@ -48,8 +48,20 @@ def test_converted_dataset_and_policy_evaluated_by_repo_id(local_hub, policy_kit
     assert results["models"]["wm"]["commit"] == local_hub.server.repo("alice/wm").branches["main"]
     assert str(local_hub.hf_home) in results["models"]["wm"]["path"]
 
+    # With two models in results.json the column must be named (the pushed folder was not evaluated itself).
+    two = json.loads(json.dumps(results))
+    two["models"]["other"] = {**two["models"]["wm"], "path": str(tmp_path / "elsewhere")}
+    for per_model in two["metrics"].values():
+        per_model["other"] = per_model["wm"]
+    (tmp_path / "two.json").write_text(json.dumps(two))
+    head = local_hub.server.repo("alice/wm").branches["main"]
+    assert main(["push", str(ckpt), "alice/wm", "--results", str(tmp_path / "two.json")]) == 1
+    assert "--results-model" in capsys.readouterr().err
+    assert local_hub.server.repo("alice/wm").branches["main"] == head  # refused before uploading
+
     # Push again with the results: the card carries this model's numbers and names the Hub dataset.
-    assert main(["push", str(ckpt), "alice/wm", "--results", str(out / "results.json")]) == 0
+    results_args = ["--results", str(tmp_path / "two.json"), "--results-model", "wm"]
+    assert main(["push", str(ckpt), "alice/wm", *results_args]) == 0
     readme = local_hub.server.files("alice/wm")["README.md"].decode()
     meta = yaml.safe_load(readme.split("---\n")[1])
     assert meta["datasets"] == ["alice/field"]
