@@ -34,6 +34,10 @@ find_python() {
     exit 1
 }
 
+pip_() {  # pip, minus the notices about this machine's unused local index folders
+    "$VENV/bin/python" -m pip "$@" 2>&1 | { grep -v "^WARNING: Location '.*' is ignored" || true; }
+}
+
 if [ ! -x "$VENV/bin/python" ]; then
     PY=$(find_python)
     echo "Creating $VENV with $PY ($("$PY" --version))"
@@ -45,10 +49,10 @@ if [ ! -f "$stamp" ]; then
     echo "Installing lerobot-depth-wm and its dependencies into $VENV (torch is ~3 GB the first time; cached after)"
     mkdir -p "$WHEELHOUSE"
     # Fetch what the wheelhouse lacks (files already there are not downloaded again) ...
-    "$VENV/bin/python" -m pip download --quiet --progress-bar off --dest "$WHEELHOUSE" \
+    pip_ download --quiet --progress-bar off --dest "$WHEELHOUSE" \
         --find-links "$WHEELHOUSE" '.[dev]' 'setuptools>=69'
     # ... then install from it alone, so the install itself never touches the network.
-    "$VENV/bin/python" -m pip install --quiet --progress-bar off --no-index --find-links "$WHEELHOUSE" -e '.[dev]'
+    pip_ install --quiet --progress-bar off --no-index --find-links "$WHEELHOUSE" -e '.[dev]'
     rm -f "$VENV"/.installed-*
     touch "$stamp"
 fi
