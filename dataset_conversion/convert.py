@@ -233,7 +233,7 @@ def convert_shard(specs: list[tuple[EpisodeSpec, str]], shard_root: Path, settin
                                       f"depth_wm_{settings.source}") for split in ("train", "val")}
     records = {"train": [], "val": []}
     dropped, skipped = Counter(), []
-    with W.quiet_encoders():
+    with W.quiet_encoders(), W.closing_on_error(writers.values()):
         for spec, split in specs:
             raw = None
             try:

@@ -118,6 +118,19 @@ class EpisodeWriter:
         return True
 
 
+@contextlib.contextmanager
+def closing_on_error(writers):
+    """On any exception (Ctrl-C included) finish the writers' files now, inside the staging folder, so that
+    LeRobot's finalize-on-garbage-collection cannot write into the folder after it has been removed."""
+    try:
+        yield
+    except BaseException:
+        for w in writers:
+            with contextlib.suppress(Exception):
+                w.finalize()
+        raise
+
+
 # ----------------------------------------------------------------------------------------------- atomic output
 def is_complete(root: Path) -> bool:
     return (Path(root) / "meta" / "info.json").is_file()

@@ -41,8 +41,11 @@ def frame_images(i: int, h: int, w: int, seed: int = 0) -> tuple[np.ndarray, np.
 
 
 def write_robolog_episode(root: Path, n: int = 12, h: int = 32, w: int = 40, seed: int = 0, *,
-                          depth_kind: str = "png", commands: bool = True, T_base_camera=None) -> Path:
-    """One robolog episode folder with n frames at 10 Hz (+1 ms jitter), odometry at 20 Hz."""
+                          depth_kind: str = "png", commands: bool = True, T_base_camera=None,
+                          gap_after: int | None = None) -> Path:
+    """One robolog episode folder with n frames at 10 Hz (+1 ms jitter), odometry at 20 Hz.
+
+    gap_after: frames after this index are recorded 1 s later (a camera pause)."""
     root.mkdir(parents=True)
     (root / "rgb").mkdir()
     (root / "depth").mkdir()
@@ -62,9 +65,10 @@ def write_robolog_episode(root: Path, n: int = 12, h: int = 32, w: int = 40, see
             np.save(root / "depth" / f"{i:04d}.npy", np.where(depth > 0, depth, np.nan).astype(np.float32))
             dname = f"depth/{i:04d}.npy"
         t = T0_NS + i * 100_000_000 + (1_000_000 if i % 2 else 0)
+        t += 1_000_000_000 if gap_after is not None and i > gap_after else 0
         rows.append(f"{t},rgb/{i:04d}.png,{dname}")
     (root / "frames.csv").write_text("\n".join(rows) + "\n")
-    odo = circle_poses(2 * n + 4, dt=0.05)
+    odo = circle_poses(2 * n + 4 + (20 if gap_after is not None else 0), dt=0.05)
     lines = ["t_ns,x,y,z,qx,qy,qz,qw"] + [
         f"{T0_NS + k * 50_000_000}," + ",".join(repr(float(v)) for v in p) for k, p in enumerate(odo)]
     (root / "odometry.csv").write_text("\n".join(lines) + "\n")

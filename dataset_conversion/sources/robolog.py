@@ -97,7 +97,7 @@ def _stamps(column: list[str], path: Path) -> np.ndarray:
     if len(bad):
         row = int(bad[0]) + 1
         raise ConversionError(
-            f"{path}: stamps are not strictly increasing at row {row + 1} ({stamps[row - 1]} then {stamps[row]} "
+            f"{path}: stamps are not strictly increasing at data row {row + 1} ({stamps[row - 1]} then {stamps[row]} "
             "ns). Sort the rows by t_ns and remove duplicates."
         )
     return stamps
