@@ -29,7 +29,7 @@ def configure_eval_parser(parser: argparse.ArgumentParser) -> None:
     parser.formatter_class = argparse.ArgumentDefaultsHelpFormatter
     parser.description = (
         "Evaluate depth_lewm policies on LeRobot datasets: VO linear probe, predictor surprise, rollout "
-        "fidelity and cross-domain geometry. Writes OUT/results.json (every number with n and a 95%% "
+        "fidelity and cross-domain geometry. Writes OUT/results.json (every number with n and a 95 percent "
         "episode-bootstrap interval), OUT/report.md (a Table-1-style table, best per row in bold) and PNG plots."
     )
     io = parser.add_argument_group("inputs and outputs")
