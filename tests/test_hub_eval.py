@@ -7,6 +7,7 @@ import json
 
 import pytest
 import yaml
+from hub_fixtures import NonLocalRequestError
 
 pytest_plugins = ["hub_fixtures"]
 
@@ -69,3 +70,26 @@ def test_converted_dataset_and_policy_evaluated_by_repo_id(local_hub, policy_kit
     vo = results["metrics"]["vo"]["wm"]["field"]["mse"]
     assert card[("alice/field", "VO probe MSE")] == pytest.approx(vo["value"] if isinstance(vo, dict) else vo)
     assert any(name.startswith("Surprise AUROC") for _, name in card)
+
+
+@pytest.mark.xfail(
+    raises=NonLocalRequestError,
+    strict=True,
+    reason="dataset_conversion/convert.py pushes with plain LeRobotDataset.push_to_hub, whose dataset-card check "
+    "goes to https://huggingface.co regardless of HF_ENDPOINT; it should call lerobot_depth_wm.hub.push_dataset",
+)
+def test_depth_wm_convert_push_to_hub_then_load_by_repo_id(local_hub, tmp_path, monkeypatch):
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    from lerobot_depth_wm.cli import main
+
+    args = [
+        "convert", "synthetic", str(tmp_path / "raw"), "--repo-id", "alice/field_cli", "--root", str(tmp_path / "ds"),
+        "--episodes", "2", "--frames", "8", "--image-size", "32", "--workers", "1", "--no-progress", "--push-to-hub",
+    ]
+    assert main(args) == 0
+    local = LeRobotDataset("alice/field_cli", root=tmp_path / "ds", video_backend="pyav")
+    local_hub.fresh_cache(monkeypatch, "other_machine")
+    pulled = LeRobotDataset("alice/field_cli", video_backend="pyav")
+    assert (pulled.num_episodes, pulled.num_frames) == (local.num_episodes, local.num_frames) and local.num_episodes == 2
+    assert str(pulled.root).startswith(str(local_hub.hf_home))
