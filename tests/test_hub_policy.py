@@ -136,6 +136,40 @@ def test_push_to_private_repo_on_a_branch(local_hub, trained_checkpoint, tmp_pat
         pull_pretrained("alice/branchy")  # main only holds .gitattributes
 
 
+def test_push_model_to_hub_override_uploads_merged_gathered_weights(local_hub, trained_checkpoint, tmp_path, monkeypatch):
+    """The hook lerobot-train calls (`policy.push_model_to_hub(cfg, state_dict=..., dataset_meta=...)`), in
+    process: a gathered (FSDP-style) state dict replaces the live weights, and only merged weights go up."""
+    from lerobot.configs.default import DatasetConfig
+    from lerobot.configs.train import TrainPipelineConfig
+
+    from lerobot_depth_wm.errors import ConfigError
+    from lerobot_depth_wm.modeling_depth_lewm import DepthLewmPolicy
+
+    _, kit = trained_checkpoint
+    policy = kit.policy
+    gathered = {k: v.clone() for k, v in policy.state_dict().items()}
+    with torch.no_grad():
+        for p in policy.parameters():  # the live (sharded) module differs from the gathered weights
+            p.add_(1.0)
+    policy.config.repo_id = "alice/from_train"
+    cfg = TrainPipelineConfig(dataset=DatasetConfig(repo_id="alice/field"), policy=policy.config, steps=7, batch_size=2)
+    policy.push_model_to_hub(cfg, state_dict=gathered, dataset_meta=None)
+
+    remote = local_hub.server.files("alice/from_train")
+    assert {"config.json", "model.safetensors", "train_config.json", "README.md"} <= set(remote)
+    assert _card_metadata(remote["README.md"])["datasets"] == ["alice/field"]
+    local_hub.fresh_cache(monkeypatch, "machine_b")
+    pulled = DepthLewmPolicy.from_pretrained("alice/from_train")
+    reference = DepthLewmPolicy(policy.config)
+    reference.load_state_dict(gathered)
+    reference.eval()
+    for mine, theirs in zip(_outputs(reference), _outputs(pulled), strict=True):
+        _assert_close_rel(theirs, mine)
+
+    with pytest.raises(ConfigError, match="PEFT"):
+        policy.push_model_to_hub(cfg, peft_model=object())
+
+
 def _upload_raw(repo_id: str, files: dict[str, bytes]):
     from huggingface_hub import CommitOperationAdd, HfApi
 
