@@ -42,7 +42,7 @@ SOURCES = {
 }
 ON_ERROR = ("fail", "skip-episode")
 ACTION_FROM = ("poses", "commands")
-MIN_IMAGE_SIZE = 16
+MIN_IMAGE_SIZE = 32  # smaller frames crash the encoders here (SIGFPE in the 12-bit HEVC path at 16 px)
 
 
 @dataclass(frozen=True)
@@ -326,7 +326,7 @@ def convert(
     if action_from not in ACTION_FROM:
         raise ConversionError(f"--action-from {action_from!r}: use one of {ACTION_FROM}.")
     if image_size < MIN_IMAGE_SIZE or image_size % 2:
-        raise ConversionError(f"--image-size {image_size}: must be even and at least {MIN_IMAGE_SIZE} (video chroma).")
+        raise ConversionError(f"--image-size {image_size}: must be even (video chroma) and at least {MIN_IMAGE_SIZE}.")
     root = Path(root).absolute()
     val_root = root.with_name(root.name + "_val") if val_episodes else None
     W.check_target(root)

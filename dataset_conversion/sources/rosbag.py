@@ -175,10 +175,10 @@ def _open_reader(path: Path):
 def _connections(reader, topics: dict, path: Path) -> dict:
     existing = {c.topic: c.msgtype for c in reader.connections}
     listing = "\n".join(f"  {t} ({m})" for t, m in sorted(existing.items()))
-    missing = [f"{k.replace('_topic', '')}: {topics[k]!r}" for k in REQUIRED_TOPICS if not topics.get(k)]
+    missing = [k.replace("_topic", "") for k in REQUIRED_TOPICS if not topics.get(k)]
     if missing:
         raise ConversionError(
-            f"{path}: no topic given for {', '.join(missing)}. Pass --rgb-topic/--depth-topic/--odom-topic or "
+            f"{path}: no topic given for {', '.join(missing)}. Pass " + " ".join(f"--{m}-topic" for m in missing) + " or "
             f"--topics MAP. Topics in the bag:\n{listing}"
         )
     conns = {}
