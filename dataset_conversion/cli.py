@@ -43,7 +43,7 @@ def configure_convert_parser(parser: argparse.ArgumentParser) -> None:
     g = parser.add_argument_group("behaviour")
     g.add_argument("--on-error", choices=("fail", "skip-episode"), default="fail",
                    help="stop at the first bad episode (default) or skip it and list it in the summary")
-    g.add_argument("--workers", type=int, default=None, help="parallel processes (default: one per CPU core)")
+    g.add_argument("--workers", type=int, default=None, help="parallel processes (default: one per 1000 frames, up to one per CPU core)")
     g.add_argument("--push-to-hub", action="store_true", help="push the dataset(s) with LeRobotDataset.push_to_hub")
     g.add_argument("--private", action="store_true", help="with --push-to-hub: create a private repo")
     g.add_argument("--no-progress", action="store_true", help="no progress bars")

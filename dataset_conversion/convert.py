@@ -42,6 +42,7 @@ SOURCES = {
 }
 ON_ERROR = ("fail", "skip-episode")
 ACTION_FROM = ("poses", "commands")
+FRAMES_PER_WORKER = 1000  # default parallelism: one worker per this many source frames (up to the core count)
 MIN_IMAGE_SIZE = 32  # smaller frames crash the encoders here (SIGFPE in the 12-bit HEVC path at 16 px)
 
 
@@ -316,7 +317,7 @@ def convert(
         fps: dataset fps; None keeps the source rate. Only subsampling is allowed.
         val_episodes: N source episodes (>= 1) or a fraction (< 1) written to `<root>_val` (`<repo_id>_val`).
         on_error: "fail" stops at the first bad episode; "skip-episode" skips it and lists it in the summary.
-        workers: parallel processes (None: one per CPU core, at most one per episode).
+        workers: parallel processes (None: one per 1000 source frames, at most one per core and per episode).
         action_from: "poses" (odometry-derived velocities) or "commands" (held commands).
         synthetic: for source "synthetic": keyword arguments of `sources.synthetic.render` (domain, n_episodes, ...).
     """
@@ -357,7 +358,9 @@ def convert(
     settings = ConvertSettings(source, repo_id, image_size, fps, on_error, action_from, cmd_timeout_s, reader_options)
     held_out = _val_indices(len(specs), val_episodes)
     jobs = [(s, "val" if i in held_out else "train") for i, s in enumerate(specs)]
-    n_workers = max(1, min(workers or os.cpu_count() or 1, len(jobs)))
+    if workers is None:  # a worker process costs ~5 s of start-up (imports): only worth it for big jobs
+        workers = min(os.cpu_count() or 1, max(1, sum(s.frames_hint for s in specs) // FRAMES_PER_WORKER))
+    n_workers = max(1, min(workers, len(jobs)))
     chunks = [list(c) for c in np.array_split(np.array(jobs, dtype=object), n_workers) if len(c)]
     chunks = [[tuple(j) for j in c] for c in chunks]
 
