@@ -146,7 +146,9 @@ class DepthLewmPolicy(PreTrainedPolicy):
         z = self.model.encode(rgb, mask=frame_valid)  # (B, T, D)
         pred = self.model.predict(z[:, :N], blocks, states, mask=pred_valid)  # (B, N, D)
         pred_loss = prediction_loss(pred, z[:, 1:], pred_valid)
-        sigreg_loss = self.sigreg(z, frame_valid, step=step)
+        # Global-batch SIGReg across ranks in training; held-out evaluation (which LeRobot runs on every rank
+        # with possibly unequal batch counts) stays per-rank so it can never wait on a collective.
+        sigreg_loss = self.sigreg(z, frame_valid, step=step, sync=None if self.training else False)
         loss = pred_loss + cfg.sigreg_weight * sigreg_loss
         terms = {"pred_loss": pred_loss, "sigreg_loss": sigreg_loss}
 
@@ -295,6 +297,7 @@ class DepthLewmPolicy(PreTrainedPolicy):
         """Strict loading: foreign types, pickled weights, missing / unexpected / mis-shaped tensors and
         unmerged branches under a merged config all raise CheckpointError naming the keys."""
         kwargs.pop("strict", None)
+        cli_overrides = kwargs.pop("cli_overrides", [])
         model_id = str(pretrained_name_or_path)
         if os.path.isdir(model_id):
             check_pretrained_folder(Path(model_id))
@@ -303,6 +306,7 @@ class DepthLewmPolicy(PreTrainedPolicy):
                 model_id,
                 **{k: kwargs[k] for k in ("force_download", "resume_download", "proxies", "token", "cache_dir",
                                          "local_files_only", "revision") if k in kwargs},
+                cli_overrides=cli_overrides,
             )
         if not isinstance(config, DepthLewmConfig):
             raise CheckpointError(
