@@ -417,9 +417,11 @@ def convert(
         else:
             summary.val_root, summary.val_repo_id = str(target), rid
             summary.val_episodes, summary.val_frames = ds_meta.total_episodes, ds_meta.total_frames
-    if push_to_hub:
+    if push_to_hub:  # lerobot_depth_wm.hub wraps LeRobot's own push_to_hub (and its Hub error messages)
+        from lerobot_depth_wm.hub import push_dataset
+
         for _, target, rid in outputs:
-            LeRobotDataset(rid, root=target, video_backend=W.VIDEO_BACKEND).push_to_hub(private=private)
+            push_dataset(LeRobotDataset(rid, root=target, video_backend=W.VIDEO_BACKEND), rid, private=private)
     summary.seconds = time.perf_counter() - t0
     return summary
 
