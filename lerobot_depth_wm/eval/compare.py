@@ -163,17 +163,32 @@ def train_variant(config: dict, variant: str, log=print, dry_run: bool = False) 
     if dry_run:
         return train_dir / "checkpoints" / "last" / "pretrained_model"
     train_dir.parent.mkdir(parents=True, exist_ok=True)
-    env = dict(os.environ)
-    result = subprocess.run(cmd, env=env, capture_output=True, text=True)
     log_file = train_dir.parent / f"{variant}.log"
-    log_file.write_text(result.stdout + result.stderr)
-    if result.returncode != 0:
-        tail = "\n".join((result.stdout + result.stderr).strip().splitlines()[-15:])
-        raise CompareError(f"lerobot-train for variant {variant!r} failed (exit {result.returncode}); full log {log_file}:\n{tail}")
+    returncode, tail = _run_streaming(cmd, log_file, prefix=f"[{variant}] ")
+    if returncode != 0:
+        raise CompareError(f"lerobot-train for variant {variant!r} failed (exit {returncode}); full log {log_file}:\n{tail}")
     done = last_checkpoint(train_dir)
     if done is None:
         raise CompareError(f"lerobot-train for {variant!r} finished but wrote no checkpoint under {train_dir}; set save_freq.")
     return done
+
+
+def _run_streaming(cmd: list[str], log_file: Path, prefix: str, tail_lines: int = 15) -> tuple[int, str]:
+    """Run `cmd`, writing its combined output to `log_file` and echoing LeRobot's progress lines live.
+
+    lerobot-train logs one line per `log_freq` steps (loss terms, step time); those, and errors, are what a
+    person watching wants to see. Returns the exit code and the last `tail_lines` lines.
+    """
+    lines: list[str] = []
+    with log_file.open("w") as sink, subprocess.Popen(
+        cmd, env=dict(os.environ), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, bufsize=1
+    ) as proc:
+        for line in proc.stdout:
+            sink.write(line)
+            lines.append(line.rstrip("\n"))
+            if any(word in line for word in ("step:", "Error", "ERROR", "Traceback", "Checkpoint")):
+                print(prefix + line.rstrip("\n"), flush=True)
+    return proc.returncode, "\n".join(lines[-tail_lines:])
 
 
 def export_variant(checkpoint: Path, out: Path, log=print) -> Path:
@@ -203,6 +218,12 @@ def run_comparison(config: dict | str | Path, *, overwrite: bool = True, dry_run
     if dry_run:
         return None
     exports = {v: export_variant(c, out / "export" / v, log) for v, c in checkpoints.items()}
+    return evaluate_exports(config, exports, log, overwrite=overwrite)
+
+
+def evaluate_exports(config: dict, exports: dict[str, Path], log=print, *, overwrite: bool = True) -> dict:
+    """Evaluate the exported variants on the config's `evaluate.datasets`; writes `<output_dir>/eval/`."""
+    out = Path(config["output_dir"]).absolute()
     ev = config["evaluate"]
     datasets = {name: _dataset_source(config["datasets"][name]) for name in ev["datasets"]}
     options = options_from_dict(ev.get("options", {}))

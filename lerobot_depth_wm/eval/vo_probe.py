@@ -29,7 +29,10 @@ from lerobot_depth_wm.eval.stats import Estimate, group_bootstrap
 DEFAULT_LAMBDAS = tuple(10.0**p for p in range(-3, 7))  # on standardised features (diag(X^T X) ~ n)
 DEFAULT_TEST_FRACTION = 0.2
 DEFAULT_CV_FOLDS = 5
-CONSTANT_STD = 1e-8
+# A target dimension whose std on the probe-training split is below this (0.1 mm or 0.1 mrad per frame: below
+# any odometry's noise) is treated as constant and excluded: standardising by float32 round-off (e.g. the
+# dpitch of a rigid camera on flat ground, ~1e-6) would multiply any other domain's error by 1e10.
+CONSTANT_STD = 1e-4
 DELTA_POSE_NAMES = ("dx", "dy", "dz", "droll", "dpitch", "dyaw")
 
 
