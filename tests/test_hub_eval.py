@@ -7,7 +7,6 @@ import json
 
 import pytest
 import yaml
-from hub_fixtures import NonLocalRequestError
 
 pytest_plugins = ["hub_fixtures"]
 
@@ -72,12 +71,6 @@ def test_converted_dataset_and_policy_evaluated_by_repo_id(local_hub, policy_kit
     assert any(name.startswith("Surprise AUROC") for _, name in card)
 
 
-@pytest.mark.xfail(
-    raises=NonLocalRequestError,
-    strict=True,
-    reason="dataset_conversion/convert.py pushes with plain LeRobotDataset.push_to_hub, whose dataset-card check "
-    "goes to https://huggingface.co regardless of HF_ENDPOINT; it should call lerobot_depth_wm.hub.push_dataset",
-)
 def test_depth_wm_convert_push_to_hub_then_load_by_repo_id(local_hub, tmp_path, monkeypatch):
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
