@@ -19,7 +19,8 @@ TINY_FLAGS = [  # on top of the CPU config: 32 px and a smaller encoder so each 
 
 
 def _run(args: list[str], cwd: Path) -> str:
-    env = {**os.environ, "HF_HUB_OFFLINE": "1", "WANDB_MODE": "disabled"}
+    # one thread: on a shared 2-core machine a busy second core stalls every multi-threaded op
+    env = {**os.environ, "HF_HUB_OFFLINE": "1", "WANDB_MODE": "disabled", "OMP_NUM_THREADS": "1"}
     proc = subprocess.run([LEROBOT_TRAIN, *args], cwd=cwd, env=env, capture_output=True, text=True, timeout=600)
     out = proc.stdout + proc.stderr
     assert proc.returncode == 0, out[-4000:]
@@ -71,11 +72,13 @@ def test_lerobot_train_depth_lewm_trains_saves_and_resumes(make_dataset, tmp_pat
 def test_lerobot_train_vanilla_on_a_dataset_without_depth(make_dataset, tmp_path):
     ds = make_dataset(image_size=32, with_depth=False)
     out = tmp_path / "vanilla"
-    log = _run(
+    log = _run(  # plain --policy.type route (no config file): the vanilla baseline by flags
         [
-            f"--config_path={REPO / 'configs' / 'vanilla_lewm_cpu.json'}", f"--dataset.repo_id={ds.repo_id}",
-            f"--dataset.root={ds.root}", "--dataset.video_backend=pyav", *TINY_FLAGS,
-            "--batch_size=4", "--steps=1", "--save_freq=1", "--log_freq=1", f"--output_dir={out}",
+            "--policy.type=depth_lewm", "--policy.depth_weight=0", "--policy.replinear_rank=0",
+            "--policy.patch_size=8", "--policy.projector_hidden_dim=256", "--policy.predictor_mlp_dim=256",
+            "--policy.sigreg_num_projections=128", f"--dataset.repo_id={ds.repo_id}", f"--dataset.root={ds.root}",
+            "--dataset.video_backend=pyav", *TINY_FLAGS,
+            "--batch_size=4", "--steps=1", "--save_freq=1", "--log_freq=1", "--num_workers=0", f"--output_dir={out}",
         ],
         tmp_path,
     )
