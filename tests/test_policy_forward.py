@@ -116,3 +116,54 @@ def test_bad_inputs_raise_batch_errors(tiny_rgbd, policy_kit):
     inf[RGB][0, 0, 0, 0, 0] = float("inf")
     with pytest.raises(BatchError, match=r"observation.images.rgb"):
         policy.forward(inf)
+
+
+def test_all_frames_of_a_clip_are_encoded_in_one_call(tiny_rgbd, policy_kit):
+    kit = policy_kit(tiny_rgbd)
+    policy = kit.policy.train()
+    calls = []
+    handle = policy.model.encoder.register_forward_hook(lambda m, args, out: calls.append(args[0].shape[0]))
+    policy.forward(kit.batch())
+    handle.remove()
+    assert calls == [4 * 4, 4 * 4]  # one batched call for the RGB clips, one for the depth teacher
+
+
+def test_bf16_autocast_forward_keeps_sigreg_in_float32(tiny_rgbd, policy_kit):
+    kit = policy_kit(tiny_rgbd)
+    policy = kit.policy.train()
+    batch = kit.batch()
+    with torch.autocast("cpu", dtype=torch.bfloat16):
+        loss, logs = policy.forward(batch)
+        z = policy.model.encode(batch[RGB])
+        assert z.dtype == torch.bfloat16  # the encoder runs in bf16 under autocast
+        assert policy.sigreg(z).dtype == torch.float32
+    assert torch.isfinite(loss) and loss.dtype == torch.float32
+    loss.backward()
+
+
+def test_use_state_conditions_the_predictor(tiny_rgbd, policy_kit):
+    kit = policy_kit(tiny_rgbd, use_state=True, predictor_dropout=0.0)
+    policy = kit.policy.train()
+    assert policy.model.state_encoder is not None
+    with torch.no_grad():  # AdaLN-zero: conditioning only acts once the modulation is non-zero (after training)
+        for name, p in policy.named_parameters():
+            if "adaLN_modulation" in name:
+                p.normal_(std=0.05)
+    batch = kit.batch()
+    loss, _ = policy.forward(batch)
+    policy.train_step.zero_()
+    moved = {**batch, "observation.state": batch["observation.state"] + 1.0}
+    loss_moved, _ = policy.forward(moved)
+    assert loss.item() != pytest.approx(loss_moved.item(), abs=1e-7)
+    z = torch.zeros(1, 2, 32)
+    with pytest.raises(BatchError, match="use_state"):
+        policy.rollout(z, torch.zeros(1, 2, 3), horizon=1)
+
+
+def test_effective_rank_monitor_tells_isotropic_from_collapsed():
+    from lerobot_depth_wm.modeling_depth_lewm import effective_rank
+
+    torch.manual_seed(0)
+    iso = effective_rank(torch.randn(512, 16)).item()
+    collapsed = effective_rank(torch.randn(512, 1) * torch.randn(1, 16) + 1e-4 * torch.randn(512, 16)).item()
+    assert iso > 14 and collapsed < 1.5
