@@ -1,0 +1,150 @@
+"""`depth-wm demo`: the whole system on the built-in synthetic domains, in one command.
+
+Render `field` (the in-domain stand-in for the Aigen field robot, written as robolog logs) and `offroad`
+(the out-of-domain stand-in for TartanGround, written in the TartanGround layout), convert both with the
+real converters (field split into train + validation episodes), train vanilla and depth-regularized LeWM
+with `lerobot-train` (CPU configuration), export both merged, evaluate them in-domain and out-of-domain, and
+write `outputs/demo/report.md`: the Table-1-style comparison, the plots, and the wall time of every stage.
+
+Everything it runs is `depth-wm compare` on configs/compare/demo.yaml (`--quick` applies that file's
+`quick:` overrides for a ~2-minute smoke run). Finished stages are reused when the demo is re-run; `--fresh`
+starts over.
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import platform
+import shutil
+import time
+from pathlib import Path
+
+import torch
+import yaml
+
+from lerobot_depth_wm.errors import ConfigError
+
+REPO_ROOT = Path(__file__).resolve().parents[1]
+DEFAULT_CONFIG = REPO_ROOT / "configs" / "compare" / "demo.yaml"
+
+
+def deep_update(base: dict, overrides: dict) -> dict:
+    """`base` with `overrides` merged in, recursively for mappings (lists and scalars are replaced)."""
+    merged = copy.deepcopy(base)
+    for key, value in overrides.items():
+        if isinstance(value, dict) and isinstance(merged.get(key), dict):
+            merged[key] = deep_update(merged[key], value)
+        else:
+            merged[key] = copy.deepcopy(value)
+    return merged
+
+
+def demo_config(path: Path, quick: bool, output_dir: Path | None) -> dict:
+    """The compare config of the demo: the YAML file, its `quick:` block applied when asked, paths rebased."""
+    if not path.is_file():
+        raise ConfigError(
+            f"Demo config {path} not found. The demo runs from a checkout of lerobot-depth-wm "
+            "(configs/compare/demo.yaml); pass --config to use another file."
+        )
+    config = yaml.safe_load(path.read_text())
+    quick_overrides = config.pop("quick", {}) or {}
+    base_output_dir = Path(config["output_dir"])
+    if quick:  # the quick run has its own output_dir, so its results never mix with the full demo's
+        config = deep_update(config, quick_overrides)
+    return rebase_output_dir(config, base_output_dir, Path(output_dir or config["output_dir"]))
+
+
+def rebase_output_dir(config: dict, old: Path, new: Path) -> dict:
+    """Move `output_dir` and every dataset root below `old` to `new` (keeps the relative layout)."""
+    config = copy.deepcopy(config)
+    config["output_dir"] = str(new)
+    for spec in config["datasets"].values():
+        root = Path(spec["root"])
+        if root.is_relative_to(old):
+            spec["root"] = str(new / root.relative_to(old))
+    return config
+
+
+def _link_plots(markdown: str, prefix: str) -> str:
+    """Point the eval report's relative image links at their folder, seen from the demo report."""
+    return markdown.replace("](", f"]({prefix}").replace(f"]({prefix}http", "](http")
+
+
+def write_demo_report(output_dir: Path, stage_seconds: dict[str, float], total_seconds: float, quick: bool) -> Path:
+    eval_report = (output_dir / "eval" / "report.md").read_text()
+    stages = "\n".join(f"| {name} | {seconds:.0f} s |" for name, seconds in stage_seconds.items())
+    header = f"""# lerobot-depth-wm demo report
+
+Vanilla LeWM vs depth-regularized LeWM, trained on the built-in synthetic `field` domain (in-domain, stand-in
+for the Aigen field robot) and evaluated on held-out `field` episodes and on the `offroad` domain
+(out-of-domain, stand-in for TartanGround). Produced by `depth-wm demo{' --quick' if quick else ''}` with
+configs/compare/demo.yaml. These are CPU-sized models trained for minutes on procedural scenes: the numbers
+show that the pipeline measures what the paper measures, they are not the paper's results.
+
+**Wall time: {total_seconds / 60:.1f} min** on {platform.machine()} with {torch.get_num_threads()} torch threads
+({platform.processor() or platform.platform()}).
+
+| stage | wall time |
+|---|---|
+{stages}
+
+"""
+    body = _link_plots(eval_report.split("\n", 1)[1] if eval_report.startswith("# ") else eval_report, "eval/")
+    path = output_dir / "report.md"
+    tmp = path.with_suffix(".md.tmp")
+    tmp.write_text(header + body)
+    tmp.replace(path)
+    return path
+
+
+def run_demo_pipeline(config: dict, quick: bool = False, log=print) -> Path:
+    """Run every stage of the comparison, timing each; returns the demo report's path."""
+    from lerobot_depth_wm.eval import compare
+
+    output_dir = Path(config["output_dir"]).absolute()
+    config = compare.validate_config(config, "demo config")
+    t_start = time.perf_counter()
+    stages: dict[str, float] = {}
+
+    t = time.perf_counter()
+    compare.convert_datasets(config, log)
+    stages["render + convert (field train/val, offroad)"] = time.perf_counter() - t
+    checkpoints = {}
+    for variant in config["variants"]:
+        t = time.perf_counter()
+        checkpoints[variant] = compare.train_variant(config, variant, log)
+        stages[f"train {variant} (lerobot-train)"] = time.perf_counter() - t
+    t = time.perf_counter()
+    exports = {v: compare.export_variant(c, output_dir / "export" / v, log) for v, c in checkpoints.items()}
+    stages["export merged"] = time.perf_counter() - t
+    t = time.perf_counter()
+    compare.evaluate_exports(config, exports, log)
+    stages["evaluate (in-domain + out-of-domain)"] = time.perf_counter() - t
+
+    report = write_demo_report(output_dir, stages, time.perf_counter() - t_start, quick)
+    log(f"[demo] done in {(time.perf_counter() - t_start) / 60:.1f} min: {report}")
+    return report
+
+
+# ------------------------------------------------------------------------------------------------ CLI
+def configure_demo_parser(parser: argparse.ArgumentParser) -> None:
+    parser.description = __doc__.split("\n\n")[1].replace("\n", " ")
+    parser.add_argument("--quick", action="store_true",
+                        help="a ~2-minute smoke run: fewer, shorter episodes and training steps (the config's `quick:` block).")
+    parser.add_argument("--output-dir", type=Path, default=None,
+                        help="where everything is written (default: the config's output_dir, outputs/demo).")
+    parser.add_argument("--config", type=Path, default=DEFAULT_CONFIG,
+                        help=f"the demo's compare config (default: {DEFAULT_CONFIG.relative_to(REPO_ROOT)}).")
+    parser.add_argument("--fresh", action="store_true",
+                        help="delete the output folder first instead of reusing finished stages.")
+
+
+def run_demo(args: argparse.Namespace) -> int:
+    config = demo_config(args.config, args.quick, args.output_dir)
+    output_dir = Path(config["output_dir"])
+    if args.fresh and output_dir.exists():
+        print(f"[demo] --fresh: removing {output_dir}")
+        shutil.rmtree(output_dir)
+    run_demo_pipeline(config, quick=args.quick)
+    return 0
