@@ -10,7 +10,7 @@ import torch
 from torch import Tensor, nn
 
 from lerobot_depth_wm.errors import ConfigError
-from lerobot_depth_wm.model.layers import Attention, Mlp
+from lerobot_depth_wm.model.layers import Attention, Mlp, init_transformer_weights_
 
 IMAGENET_MEAN = (0.485, 0.456, 0.406)
 IMAGENET_STD = (0.229, 0.224, 0.225)
@@ -69,14 +69,7 @@ class ViTEncoder(nn.Module):
         self.init_weights()
 
     def init_weights(self) -> None:
-        # General rule (ViT / timm): truncated normal 0.02 for linear weights and embeddings, zero biases.
-        for m in self.modules():
-            if isinstance(m, nn.Linear):
-                nn.init.trunc_normal_(m.weight, std=0.02)
-                if m.bias is not None:
-                    nn.init.zeros_(m.bias)
-        nn.init.trunc_normal_(self.pos_embed, std=0.02)
-        nn.init.trunc_normal_(self.cls_token, std=0.02)
+        init_transformer_weights_(self, self.pos_embed, self.cls_token)
 
     def forward(self, images: Tensor) -> Tensor:
         n = images.shape[0]

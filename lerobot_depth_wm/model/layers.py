@@ -76,3 +76,15 @@ class Mlp(nn.Module):
 
     def forward(self, x: Tensor) -> Tensor:
         return self.drop2(self.fc2(self.drop1(self.act(self.fc1(x)))))
+
+
+def init_transformer_weights_(module: nn.Module, *embeddings: nn.Parameter, std: float = 0.02) -> None:
+    """The general init rule (ViT / timm): truncated normal `std` for every linear weight and the given
+    embeddings, zero biases. Callers apply their named exceptions (zero-init, low-rank branches) after it."""
+    for m in module.modules():
+        if isinstance(m, nn.Linear):
+            nn.init.trunc_normal_(m.weight, std=std)
+            if m.bias is not None:
+                nn.init.zeros_(m.bias)
+    for embedding in embeddings:
+        nn.init.trunc_normal_(embedding, std=std)

@@ -11,7 +11,7 @@ from __future__ import annotations
 import torch
 from torch import Tensor, nn
 
-from lerobot_depth_wm.model.layers import Attention, Mlp
+from lerobot_depth_wm.model.layers import Attention, Mlp, init_transformer_weights_
 from lerobot_depth_wm.model.projector import Projector
 from lerobot_depth_wm.model.replinear import RepLinear
 
@@ -86,13 +86,7 @@ class Predictor(nn.Module):
         self.init_weights()
 
     def init_weights(self) -> None:
-        # General rule: truncated normal 0.02 for linear weights and the positional embedding, zero biases.
-        for m in self.modules():
-            if isinstance(m, nn.Linear):
-                nn.init.trunc_normal_(m.weight, std=0.02)
-                if m.bias is not None:
-                    nn.init.zeros_(m.bias)
-        nn.init.trunc_normal_(self.pos_embed, std=0.02)
+        init_transformer_weights_(self, self.pos_embed)
         # AdaLN-zero (DiT): zero modulation, so gates are 0 and every block starts as the identity.
         for block in self.blocks:
             nn.init.zeros_(block.adaLN_modulation[-1].weight)
