@@ -82,7 +82,7 @@ for the Aigen field robot) and evaluated on held-out `field` episodes and on the
 configs/compare/demo.yaml. These are CPU-sized models trained for minutes on procedural scenes: the numbers
 show that the pipeline measures what the paper measures, they are not the paper's results.
 
-**Wall time: {total_seconds / 60:.1f} min** on {platform.machine()} with {torch.get_num_threads()} torch threads
+**Wall time of this run: {total_seconds / 60:.1f} min** on {platform.machine()} with {torch.get_num_threads()} torch threads
 ({platform.processor() or platform.platform()}).
 
 | stage | wall time |
@@ -107,20 +107,22 @@ def run_demo_pipeline(config: dict, quick: bool = False, log=print) -> Path:
     t_start = time.perf_counter()
     stages: dict[str, float] = {}
 
-    t = time.perf_counter()
-    compare.convert_datasets(config, log)
-    stages["render + convert (field train/val, offroad)"] = time.perf_counter() - t
+    def stage(name: str, reused: bool, fn):
+        t = time.perf_counter()
+        value = fn()
+        stages[name + (" (reused from an earlier run)" if reused else "")] = time.perf_counter() - t
+        return value
+
+    converted = all(Path(spec["root"]).exists() for spec in config["datasets"].values())
+    stage("render + convert (field train/val, offroad)", converted, lambda: compare.convert_datasets(config, log))
     checkpoints = {}
     for variant in config["variants"]:
-        t = time.perf_counter()
-        checkpoints[variant] = compare.train_variant(config, variant, log)
-        stages[f"train {variant} (lerobot-train)"] = time.perf_counter() - t
-    t = time.perf_counter()
-    exports = {v: compare.export_variant(c, output_dir / "export" / v, log) for v, c in checkpoints.items()}
-    stages["export merged"] = time.perf_counter() - t
-    t = time.perf_counter()
-    compare.evaluate_exports(config, exports, log)
-    stages["evaluate (in-domain + out-of-domain)"] = time.perf_counter() - t
+        trained = compare.last_checkpoint(output_dir / "train" / variant) is not None
+        checkpoints[variant] = stage(f"train {variant} (lerobot-train)", trained,
+                                     lambda v=variant: compare.train_variant(config, v, log))
+    exports = stage("export merged", False, lambda: {
+        v: compare.export_variant(c, output_dir / "export" / v, log) for v, c in checkpoints.items()})
+    stage("evaluate (in-domain + out-of-domain)", False, lambda: compare.evaluate_exports(config, exports, log))
 
     report = write_demo_report(output_dir, stages, time.perf_counter() - t_start, quick)
     log(f"[demo] done in {(time.perf_counter() - t_start) / 60:.1f} min: {report}")

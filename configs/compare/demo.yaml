@@ -36,10 +36,13 @@ variants:
   depth_reg: {args: []}                      # the paper's model: depth 0.1 + RepLinear rank 16
 
 evaluate:
-  datasets: [field_val, offroad]
+  # `field` (the training episodes) is evaluated too so that the VO probe is fit on its episodes (80 % of
+  # them; the rest are its own held-out rows) and tested on field_val and offroad, which neither the world
+  # model nor the probe has seen: the paper's "validation MSE".
+  datasets: [field, field_val, offroad]
   options:
     metrics: [vo, surprise, rollout, geometry]
-    probe_train: field_val
+    probe_train: field
     rollout: {horizons: [10, 20]}
     surprise: {teleport_min_gap: 20, max_clips: 1000}
 
