@@ -20,6 +20,7 @@ import numpy as np
 from dataset_conversion.depth import depth_encoder_config
 from dataset_conversion.errors import ConversionError
 from dataset_conversion.poses import ACTION_NAMES, DELTA_POSE_NAMES, STATE_NAMES
+from lerobot_depth_wm.json_default import json_default
 
 RGB_KEY = "observation.images.rgb"
 DEPTH_KEY = "observation.images.depth"
@@ -172,17 +173,7 @@ def publish(built: Path, root: Path) -> None:
 
 def write_conversion_metadata(root: Path, record: dict) -> None:
     path = Path(root) / CONVERSION_FILE
-    path.write_text(json.dumps(record, indent=1, default=_json_default))
-
-
-def _json_default(obj):
-    if isinstance(obj, np.generic):
-        return obj.item()
-    if isinstance(obj, np.ndarray):
-        return obj.tolist()
-    if isinstance(obj, Path):
-        return str(obj)
-    raise TypeError(f"not JSON serialisable: {type(obj)}")
+    path.write_text(json.dumps(record, indent=1, default=json_default))
 
 
 def merge_shards(shards: list[Path], repo_id: str, out: Path) -> None:

@@ -32,6 +32,7 @@ from lerobot_depth_wm.eval.data import (
     load_policy,
     parse_source,
 )
+from lerobot_depth_wm.json_default import json_default
 
 METRICS = ("vo", "surprise", "rollout", "geometry")
 
@@ -259,22 +260,12 @@ def _write_outputs(out_dir: Path, results: dict, raw_surprise, pca, options: Eva
                     per_model = {model: per[d] for model, per in raw_surprise.items()}
                     written.append(plots.plot_surprise(per_model, d, stage / f"surprise_{_slug(d)}.png").name)
         results["plots"] = written
-        (stage / "results.json").write_text(json.dumps(results, indent=2, default=_json_default))
+        (stage / "results.json").write_text(json.dumps(results, indent=2, default=json_default))
         (stage / "report.md").write_text(report.render_markdown(results, written))
         for f in stage.iterdir():
             os.replace(f, out_dir / f.name)
     finally:
         shutil.rmtree(stage, ignore_errors=True)
-
-
-def _json_default(o):
-    if isinstance(o, np.generic):
-        return o.item()
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    if isinstance(o, Path):
-        return str(o)
-    raise TypeError(f"not JSON serialisable: {type(o)}")
 
 
 def options_from_dict(d: dict) -> EvalOptions:
