@@ -80,6 +80,9 @@ class DepthLewmConfig(PreTrainedConfig):
             DINOv2 (transformers `Dinov2Model`, CLS token of the last layer) whose width is mapped to
             `embed_dim` by the (trained) projector; the non-LeWM reference of the seed paper.
         dinov2_path: Local folder (or Hub id, when online) of the DINOv2 weights; required for "dinov2".
+        dinov2_architecture: Not set by users: the backbone's transformers config, recorded when it is first
+            loaded from `dinov2_path`. A saved policy rebuilds the backbone from it and takes the weights from
+            its own model.safetensors, so a shared DINOv2 reference loads without the original folder.
 
     Args (predictor):
         predictor_depth: AdaLN-zero transformer blocks (6).
@@ -142,6 +145,7 @@ class DepthLewmConfig(PreTrainedConfig):
     projector_hidden_dim: int = 2048
     encoder_type: str = "vit"
     dinov2_path: str | None = None
+    dinov2_architecture: dict | None = None
 
     # Predictor and action conditioning
     predictor_depth: int = 6

@@ -31,3 +31,23 @@ def test_dinov2_encoder_is_frozen_and_projector_trains(tiny_rgbd, policy_kit, tm
     for name, p in policy.model.encoder.named_parameters():
         assert torch.equal(p, frozen[name]), name
     assert not torch.equal(policy.model.projector.fc1.weight, projector_before)
+
+
+def test_saved_dinov2_policy_loads_without_the_original_dinov2_folder(tiny_rgbd, policy_kit, tmp_path):
+    import shutil
+
+    from lerobot_depth_wm import DepthLewmPolicy
+
+    config = transformers.Dinov2Config(
+        hidden_size=24, num_hidden_layers=1, num_attention_heads=2, intermediate_size=48, patch_size=8, image_size=32
+    )
+    transformers.Dinov2Model(config).save_pretrained(tmp_path / "dinov2")
+    kit = policy_kit(tiny_rgbd, encoder_type="dinov2", dinov2_path=str(tmp_path / "dinov2"))
+    policy = kit.policy.eval()
+    policy.save_pretrained(tmp_path / "policy")
+    shutil.rmtree(tmp_path / "dinov2")  # e.g. pulled from the Hub on another machine
+
+    loaded = DepthLewmPolicy.from_pretrained(tmp_path / "policy")
+    images = kit.batch()[RGB]
+    assert loaded.config.dinov2_architecture["hidden_size"] == 24
+    assert torch.equal(loaded.encode(images), policy.encode(images))

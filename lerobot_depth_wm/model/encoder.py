@@ -88,18 +88,23 @@ class Dinov2Encoder(nn.Module):
     with the policy so a checkpoint loads without the original folder being present.
     """
 
-    def __init__(self, path: str, image_size: int):
+    def __init__(self, path: str, image_size: int, architecture: dict | None = None):
+        """`architecture` (a saved policy's record of the backbone config) builds the backbone without
+        reading `path`; its weights then come from the policy's own checkpoint."""
         super().__init__()
         try:
-            from transformers import Dinov2Model
+            from transformers import Dinov2Config, Dinov2Model
         except ImportError as err:  # pragma: no cover - depends on the environment
             raise ConfigError(
                 "encoder_type='dinov2' needs `transformers`: pip install 'lerobot_policy_depth_wm[dinov2]'"
             ) from err
-        try:
-            self.backbone = Dinov2Model.from_pretrained(path)
-        except OSError as err:
-            raise ConfigError(f"Cannot load DINOv2 from dinov2_path={path!r}: {err}") from err
+        if architecture is not None:
+            self.backbone = Dinov2Model(Dinov2Config.from_dict(architecture))
+        else:
+            try:
+                self.backbone = Dinov2Model.from_pretrained(path)
+            except OSError as err:
+                raise ConfigError(f"Cannot load DINOv2 from dinov2_path={path!r}: {err}") from err
         self.image_size = image_size
         self.out_dim = self.backbone.config.hidden_size
         self.pixel_norm = PixelNormalize()

@@ -62,7 +62,8 @@ class LeWorldModel(nn.Module):
         self.action_dim = config.action_dim
         D = config.embed_dim
         if config.encoder_type == "dinov2":
-            self.encoder = Dinov2Encoder(config.dinov2_path, config.image_size)
+            self.encoder = Dinov2Encoder(config.dinov2_path, config.image_size, config.dinov2_architecture)
+            config.dinov2_architecture = self.encoder.backbone.config.to_diff_dict()  # saved with the policy
         else:
             self.encoder = ViTEncoder(
                 config.image_size, config.patch_size, D, config.encoder_depth, config.encoder_heads, config.encoder_mlp_dim
