@@ -99,32 +99,13 @@ show that the pipeline measures what the paper measures, they are not the paper'
 
 
 def run_demo_pipeline(config: dict, quick: bool = False, log=print) -> Path:
-    """Run every stage of the comparison, timing each; returns the demo report's path."""
-    from lerobot_depth_wm.eval import compare
+    """Run the comparison (`depth-wm compare`), timing each stage; returns the demo report's path."""
+    from lerobot_depth_wm.eval.compare import run_comparison
 
-    output_dir = Path(config["output_dir"]).absolute()
-    config = compare.validate_config(config, "demo config")
     t_start = time.perf_counter()
     stages: dict[str, float] = {}
-
-    def stage(name: str, reused: bool, fn):
-        t = time.perf_counter()
-        value = fn()
-        stages[name + (" (reused from an earlier run)" if reused else "")] = time.perf_counter() - t
-        return value
-
-    converted = all(Path(spec["root"]).exists() for spec in config["datasets"].values())
-    stage("render + convert (field train/val, offroad)", converted, lambda: compare.convert_datasets(config, log))
-    checkpoints = {}
-    for variant in config["variants"]:
-        trained = compare.last_checkpoint(output_dir / "train" / variant) is not None
-        checkpoints[variant] = stage(f"train {variant} (lerobot-train)", trained,
-                                     lambda v=variant: compare.train_variant(config, v, log))
-    exports = stage("export merged", False, lambda: {
-        v: compare.export_variant(c, output_dir / "export" / v, log) for v, c in checkpoints.items()})
-    stage("evaluate (in-domain + out-of-domain)", False, lambda: compare.evaluate_exports(config, exports, log))
-
-    report = write_demo_report(output_dir, stages, time.perf_counter() - t_start, quick)
+    run_comparison(config, log=log, timings=stages)
+    report = write_demo_report(Path(config["output_dir"]).absolute(), stages, time.perf_counter() - t_start, quick)
     log(f"[demo] done in {(time.perf_counter() - t_start) / 60:.1f} min: {report}")
     return report
 

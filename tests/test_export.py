@@ -118,9 +118,13 @@ def test_training_checkpoint_round_trips_exactly(trained_checkpoint):
         assert torch.equal(loaded.state_dict()[k], v), k
 
 
-def _copy(folder, tmp_path, name):
+def _copy(folder, tmp_path, name, **config_changes):
+    """A copy of a pretrained folder, with `config_changes` written into its config.json."""
     dst = tmp_path / name
     shutil.copytree(folder, dst)
+    if config_changes:
+        config = json.loads((dst / "config.json").read_text())
+        (dst / "config.json").write_text(json.dumps({**config, **config_changes}))
     return dst
 
 
@@ -143,20 +147,14 @@ def test_strict_loading_names_missing_unexpected_and_misshaped_keys(trained_chec
 
 def test_unmerged_weights_under_a_merged_config_are_refused(trained_checkpoint, tmp_path):
     _, _, folder = trained_checkpoint
-    edited = _copy(folder, tmp_path, "edited")
-    config = json.loads((edited / "config.json").read_text())
-    config["replinear_rank"] = 0
-    (edited / "config.json").write_text(json.dumps(config))
+    edited = _copy(folder, tmp_path, "edited", replinear_rank=0)
     with pytest.raises(CheckpointError, match=r"branch tensors.*replinear_rank=0.*depth-wm export"):
         DepthLewmPolicy.from_pretrained(edited)
 
 
 def test_foreign_and_pickled_checkpoints_are_refused(trained_checkpoint, tmp_path):
     _, _, folder = trained_checkpoint
-    foreign = _copy(folder, tmp_path, "foreign")
-    config = json.loads((foreign / "config.json").read_text())
-    config["type"] = "act"
-    (foreign / "config.json").write_text(json.dumps(config))
+    foreign = _copy(folder, tmp_path, "foreign", type="act")
     with pytest.raises(CheckpointError, match=r"type 'act', not 'depth_lewm'"):
         DepthLewmPolicy.from_pretrained(foreign)
     pickled = _copy(folder, tmp_path, "pickled")

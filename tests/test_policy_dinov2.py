@@ -8,12 +8,18 @@ transformers = pytest.importorskip("transformers")
 RGB = "observation.images.rgb"
 
 
-def test_dinov2_encoder_is_frozen_and_projector_trains(tiny_rgbd, policy_kit, tmp_path):
+@pytest.fixture
+def dinov2_kit(tiny_rgbd, policy_kit, tmp_path):
+    """A depth_lewm policy on a tiny randomly initialised DINOv2 (width 24) saved to tmp_path/dinov2."""
     config = transformers.Dinov2Config(
         hidden_size=24, num_hidden_layers=1, num_attention_heads=2, intermediate_size=48, patch_size=8, image_size=32
     )
     transformers.Dinov2Model(config).save_pretrained(tmp_path / "dinov2")
-    kit = policy_kit(tiny_rgbd, encoder_type="dinov2", dinov2_path=str(tmp_path / "dinov2"))
+    return policy_kit(tiny_rgbd, encoder_type="dinov2", dinov2_path=str(tmp_path / "dinov2"))
+
+
+def test_dinov2_encoder_is_frozen_and_projector_trains(dinov2_kit):
+    kit = dinov2_kit
     policy = kit.policy.train()
     assert policy.model.projector.fc1.in_features == 24  # DINOv2 width -> projector -> embed_dim
     frozen = {n: p.detach().clone() for n, p in policy.model.encoder.named_parameters()}
@@ -33,16 +39,12 @@ def test_dinov2_encoder_is_frozen_and_projector_trains(tiny_rgbd, policy_kit, tm
     assert not torch.equal(policy.model.projector.fc1.weight, projector_before)
 
 
-def test_saved_dinov2_policy_loads_without_the_original_dinov2_folder(tiny_rgbd, policy_kit, tmp_path):
+def test_saved_dinov2_policy_loads_without_the_original_dinov2_folder(dinov2_kit, tmp_path):
     import shutil
 
     from lerobot_depth_wm import DepthLewmPolicy
 
-    config = transformers.Dinov2Config(
-        hidden_size=24, num_hidden_layers=1, num_attention_heads=2, intermediate_size=48, patch_size=8, image_size=32
-    )
-    transformers.Dinov2Model(config).save_pretrained(tmp_path / "dinov2")
-    kit = policy_kit(tiny_rgbd, encoder_type="dinov2", dinov2_path=str(tmp_path / "dinov2"))
+    kit = dinov2_kit
     policy = kit.policy.eval()
     policy.save_pretrained(tmp_path / "policy")
     shutil.rmtree(tmp_path / "dinov2")  # e.g. pulled from the Hub on another machine

@@ -28,6 +28,7 @@ import os
 import shlex
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import yaml
@@ -202,23 +203,46 @@ def export_variant(checkpoint: Path, out: Path, log=print) -> Path:
     return out
 
 
-def run_comparison(config: dict | str | Path, *, overwrite: bool = True, dry_run: bool = False, log=print) -> dict | None:
+def run_comparison(
+    config: dict | str | Path,
+    *,
+    overwrite: bool = True,
+    dry_run: bool = False,
+    log=print,
+    timings: dict[str, float] | None = None,
+) -> dict | None:
     """Convert, train, export and evaluate every variant of a compare config; returns the eval results.
 
     Args:
         config: a parsed config mapping or the path of a YAML file (configs/compare/*.yaml).
         overwrite: replace `<output_dir>/eval/results.json` from an earlier run.
         dry_run: print the lerobot-train commands and stop (nothing is written).
+        timings: when given, filled with the wall time of each stage in seconds, in order; a stage whose
+            output an earlier run left is labelled "(reused from an earlier run)".
     """
     config = load_config(config) if isinstance(config, (str, Path)) else validate_config(config)
     out = Path(config["output_dir"]).absolute()
+    timings = {} if timings is None else timings
+
+    def stage(name: str, reused: bool, fn):
+        t = time.perf_counter()
+        value = fn()
+        timings[name + (" (reused from an earlier run)" if reused else "")] = time.perf_counter() - t
+        return value
+
     if not dry_run:
-        convert_datasets(config, log)
-    checkpoints = {v: train_variant(config, v, log, dry_run) for v in config["variants"]}
+        converted = all(Path(spec["root"]).exists() for spec in config["datasets"].values() if spec.get("root"))
+        stage("render + convert datasets", converted, lambda: convert_datasets(config, log))
+    checkpoints = {
+        v: stage(f"train {v} (lerobot-train)", last_checkpoint(out / "train" / v) is not None,
+                 lambda v=v: train_variant(config, v, log, dry_run))
+        for v in config["variants"]
+    }
     if dry_run:
         return None
-    exports = {v: export_variant(c, out / "export" / v, log) for v, c in checkpoints.items()}
-    return evaluate_exports(config, exports, log, overwrite=overwrite)
+    exports = stage("export merged", False,
+                    lambda: {v: export_variant(c, out / "export" / v, log) for v, c in checkpoints.items()})
+    return stage("evaluate", False, lambda: evaluate_exports(config, exports, log, overwrite=overwrite))
 
 
 def evaluate_exports(config: dict, exports: dict[str, Path], log=print, *, overwrite: bool = True) -> dict:
