@@ -15,7 +15,9 @@ from dataset_conversion.sources.base import ReaderOptions
 
 SIZE = 32
 REPO_ROOT = Path(__file__).resolve().parents[1]
-SPOT = REPO_ROOT.parent / "shared" / "data" / "ros1_spot"
+# The project's shared/ folder sits inside the checkout or next to it, depending on the machine.
+SPOT = next((d for d in (REPO_ROOT / "shared" / "data" / "ros1_spot", REPO_ROOT.parent / "shared" / "data" / "ros1_spot")
+             if d.is_dir()), REPO_ROOT.parent / "shared" / "data" / "ros1_spot")
 
 
 def run(src, out, **kw):
@@ -110,7 +112,7 @@ def test_compressed_jpeg_and_png():
 
 def _spot(name):
     if not SPOT.is_dir():
-        pytest.skip(f"real Spot bags not found at {SPOT} (shared/ is expected next to the repository)")
+        pytest.skip(f"real Spot bags not found at {SPOT} (shared/ is expected inside or next to the repository)")
     from rosbags.highlevel import AnyReader
 
     out = {}
