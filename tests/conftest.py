@@ -22,8 +22,7 @@ TESTS_DIR = Path(__file__).parent
 REPO_ROOT = TESTS_DIR.parent
 sys.path.insert(0, str(TESTS_DIR))  # helper modules (hub_fixtures, eval_fixtures, ...) import by name
 
-RGB_KEY = "observation.images.rgb"
-DEPTH_KEY = "observation.images.depth"
+from eval_fixtures import DEPTH_KEY, RGB_KEY, contract_features  # noqa: E402
 
 
 @dataclass(frozen=True)
@@ -45,24 +44,6 @@ class TinyDataset:
         return LeRobotDataset(self.repo_id, root=self.root, video_backend="pyav", **kwargs)
 
 
-def dataset_features(image_size: int, with_depth: bool, depth_dtype: str = "video") -> dict:
-    S = image_size
-    features = {
-        RGB_KEY: {"dtype": "video", "shape": (S, S, 3), "names": ["height", "width", "channels"]},
-        "observation.state": {"dtype": "float32", "shape": (7,), "names": ["x", "y", "z", "qx", "qy", "qz", "qw"]},
-        "action": {"dtype": "float32", "shape": (3,), "names": ["v_forward", "v_left", "yaw_rate"]},
-        "delta_pose": {"dtype": "float32", "shape": (6,), "names": ["dx", "dy", "dz", "droll", "dpitch", "dyaw"]},
-    }
-    if with_depth:
-        features[DEPTH_KEY] = {
-            "dtype": depth_dtype,
-            "shape": (S, S, 1),
-            "names": ["height", "width", "channels"],
-            "info": {"is_depth_map": True},
-        }
-    return features
-
-
 def write_tiny_dataset(
     root: Path,
     repo_id: str = "local/tiny",
@@ -81,7 +62,7 @@ def write_tiny_dataset(
     rng = np.random.default_rng(seed)
     S = image_size
     ds = LeRobotDataset.create(
-        repo_id, fps=fps, features=dataset_features(S, with_depth, depth_dtype), root=root, use_videos=True
+        repo_id, fps=fps, features=contract_features(S, with_depth=with_depth, depth_dtype=depth_dtype), root=root, use_videos=True
     )
     yy, xx = np.meshgrid(np.linspace(0, 1, S), np.linspace(0, 1, S), indexing="ij")
     dt = 1.0 / fps

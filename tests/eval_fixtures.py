@@ -12,30 +12,29 @@ from pathlib import Path
 import numpy as np
 
 FPS = 10
+RGB_KEY = "observation.images.rgb"
+DEPTH_KEY = "observation.images.depth"
 
 
-def contract_features(size: int) -> dict:
-    """The feature schema of docs/architecture.md (dataset contract) at `size` x `size` pixels."""
-    return {
-        "observation.images.rgb": {
-            "dtype": "video",
-            "shape": (size, size, 3),
-            "names": ["height", "width", "channels"],
-        },
-        "observation.images.depth": {
-            "dtype": "image",
+def contract_features(size: int, *, with_depth: bool = True, depth_dtype: str = "image") -> dict:
+    """The feature schema of docs/architecture.md (dataset contract) at `size` x `size` pixels.
+
+    Depth is LeRobot's native depth map, stored as lossless images (`depth_dtype="image"`) or video.
+    """
+    features = {
+        RGB_KEY: {"dtype": "video", "shape": (size, size, 3), "names": ["height", "width", "channels"]},
+        "observation.state": {"dtype": "float32", "shape": (7,), "names": ["x", "y", "z", "qx", "qy", "qz", "qw"]},
+        "action": {"dtype": "float32", "shape": (3,), "names": ["v_forward", "v_left", "yaw_rate"]},
+        "delta_pose": {"dtype": "float32", "shape": (6,), "names": ["dx", "dy", "dz", "droll", "dpitch", "dyaw"]},
+    }
+    if with_depth:
+        features[DEPTH_KEY] = {
+            "dtype": depth_dtype,
             "shape": (size, size, 1),
             "names": ["height", "width", "channels"],
             "info": {"is_depth_map": True},
-        },
-        "observation.state": {"dtype": "float32", "shape": (7,), "names": ["x", "y", "z", "qx", "qy", "qz", "qw"]},
-        "action": {"dtype": "float32", "shape": (3,), "names": ["v_forward", "v_left", "yaw_rate"]},
-        "delta_pose": {
-            "dtype": "float32",
-            "shape": (6,),
-            "names": ["dx", "dy", "dz", "droll", "dpitch", "dyaw"],
-        },
-    }
+        }
+    return features
 
 
 def _texture(rng: np.random.Generator, style: str, n: int = 256) -> np.ndarray:
@@ -100,8 +99,8 @@ def make_contract_dataset(
             depth = np.full((size, size, 1), 1.0 + 0.01 * t, dtype=np.float32)
             ds.add_frame(
                 {
-                    "observation.images.rgb": _render(texture, x, y, yaw, size),
-                    "observation.images.depth": depth,
+                    RGB_KEY: _render(texture, x, y, yaw, size),
+                    DEPTH_KEY: depth,
                     "observation.state": state,
                     "action": action,
                     "delta_pose": delta,
