@@ -15,6 +15,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import platform
 import time
 from pathlib import Path
 
@@ -30,7 +31,11 @@ CONFIGS = Path(__file__).resolve().parent.parent / "configs"
 
 
 def load_config(name: str, device: str, **overrides) -> DepthLewmConfig:
-    fields = dict(json.loads((CONFIGS / f"{name}.json").read_text())["policy"])
+    path = CONFIGS / f"{name.removesuffix('.json')}.json"
+    if not path.is_file():
+        shipped = ", ".join(sorted(p.stem for p in CONFIGS.glob("*.json")))
+        raise SystemExit(f"--configs {name}: no such file {path}. Pick from: {shipped}.")
+    fields = dict(json.loads(path.read_text())["policy"])
     fields.pop("type")
     fields.update(device=device, dtype="float32", **overrides)
     S = fields["image_size"]
@@ -108,6 +113,14 @@ def bench_inference(cfg, batch_size, device, iters, warmup):
     return enc_pred / (batch_size * (N + 1)), pred
 
 
+def has_amx() -> bool:
+    """Whether the CPU has AMX tiles (bf16 matmuls then run far faster than fp32 ones); Linux only."""
+    try:
+        return "amx_bf16" in Path("/proc/cpuinfo").read_text()
+    except OSError:
+        return False
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--device", default="cpu", help="cpu or cuda (default: cpu)")
@@ -116,7 +129,8 @@ def main() -> None:
     parser.add_argument("--iters", type=int, default=None,
                         help="timed iterations after warm-up (default: 20 on GPU; on CPU 1 at >= 128 px, 3 below)")
     parser.add_argument("--configs", nargs="+", default=["depth_lewm_paper", "depth_lewm_cpu"],
-                        help="config files in configs/ to measure (default: paper and CPU)")
+                        help="configs/*.json to measure, by name with or without .json "
+                             "(default: depth_lewm_paper depth_lewm_cpu)")
     parser.add_argument("--threads", type=int, default=None,
                         help="torch CPU threads (default: torch's choice). On a shared machine use 1: a busy core "
                              "stalls every multi-threaded op and inflates small-op latencies ~30x")
@@ -126,17 +140,19 @@ def main() -> None:
     gpu = args.device.startswith("cuda")
     warmup = 3 if gpu else 1
     torch.manual_seed(0)
-    print(f"device={args.device} threads={torch.get_num_threads()}")
+    where = torch.cuda.get_device_name() if gpu else f"{platform.processor() or platform.machine()}, " \
+        f"torch CPU capability {torch.backends.cpu.get_cpu_capability()}, AMX {'yes' if has_amx() else 'no'}"
+    print(f"device={args.device} ({where}) threads={torch.get_num_threads()}")
     for name in args.configs:
         cfg = load_config(name, args.device)
-        large = cfg.image_size >= 128  # CPU bf16 autocast at 224 px is ~5x slower than fp32: keep it short
+        large = cfg.image_size >= 128  # a 224-px step takes seconds on 2 CPU cores: keep it short
         batch_size = args.batch_size or (128 if gpu else 2 if large else 8)
         iters = args.iters or (20 if gpu else 1 if large else 3)
         fp32 = bench_training(cfg, batch_size, args.device, bf16=False, iters=iters, warmup=warmup)
         bf16 = bench_training(cfg, batch_size, args.device, bf16=True, iters=iters, warmup=warmup)
         per_frame, pred = bench_inference(cfg, min(batch_size, 16), args.device, iters, warmup)
         print(
-            f"\n[{name}] image {cfg.image_size}px, history {cfg.history_size}, replinear_rank {cfg.replinear_rank}, "
+            f"\n[{Path(name).stem}] image {cfg.image_size}px, history {cfg.history_size}, replinear_rank {cfg.replinear_rank}, "
             f"batch {batch_size}, {iters} timed iteration(s)"
         )
         print(f"  train samples/s   fp32 {fp32:8.2f}   bf16-autocast {bf16:8.2f}   bf16/fp32 = {bf16 / fp32:.2f}x")
