@@ -47,7 +47,12 @@ def features(image_size: int) -> dict:
 
 @contextlib.contextmanager
 def quiet_encoders():
-    """Silence SVT-AV1 banners and libav info lines while encoding (x265 is quietened by its params)."""
+    """Silence SVT-AV1 banners and libav info lines while encoding (x265 is quietened by its params).
+
+    LeRobot's encoder hands libav's logs back to FFmpeg's own terminal callback after each video, so PyAV's
+    level alone does not hold from the second video on: FFmpeg's level is lowered too, and restored to its
+    default (INFO; FFmpeg has no getter) on exit.
+    """
     import av.logging
     import datasets
 
@@ -57,6 +62,7 @@ def quiet_encoders():
     os.environ["SVT_LOG"] = "1"  # SVT-AV1: errors only
     old_level = av.logging.get_level()
     av.logging.set_level(av.logging.ERROR)
+    av.logging.set_libav_level(av.logging.ERROR)  # e.g. "[mp4 @ 0x..] Starting second pass: moving the moov atom"
     lerobot_logger = logging.getLogger("lerobot")
     old_log = lerobot_logger.level
     lerobot_logger.setLevel(max(old_log, logging.WARNING))
@@ -66,6 +72,7 @@ def quiet_encoders():
         if bars:
             datasets.enable_progress_bars()
         av.logging.set_level(old_level)
+        av.logging.set_libav_level(av.logging.INFO)
         lerobot_logger.setLevel(old_log)
         if old_env is None:
             os.environ.pop("SVT_LOG", None)

@@ -31,12 +31,13 @@ def test_render_is_deterministic_in_the_real_layout_with_near_depth(tmp_path, do
         synthetic.render(domain, a, n_episodes=2, n_frames=5, image_size=32, seed=3)
 
 
-def test_cli_synthetic_field_and_offroad(tmp_path, capsys):
+def test_cli_synthetic_field_and_offroad(tmp_path, capfd):  # capfd: libav writes to fd 2 from C
     rc = main(["convert", "synthetic", "--domain", "field", "--episodes", "3", "--frames", "8", "--image-size", "32",
                "--repo-id", "local/field", "--root", str(tmp_path / "field"), "--val-episodes", "1", "--workers", "1",
                "--no-progress"])
     assert rc == 0
-    out = capsys.readouterr().out
+    out, err = capfd.readouterr()
+    assert "[mp4 @" not in err and "moov atom" not in err, err[-2000:]  # encoders stay quiet on every episode
     assert "Wrote 2 episodes, 14 frames" in out and "Validation: 1 episodes, 7 frames" in out
     assert (tmp_path / "field_raw" / "episode_000" / "meta.json").is_file()  # raw robolog next to the output
     assert_contract(tmp_path / "field", 32, "local/field")
