@@ -161,6 +161,9 @@ def test_eval_cli_writes_table_plots_and_dinov2_reference(world, tmp_path):
     assert results["settings"]["surprise"]["brightness_delta"] == 0.3
     report = (out / "report.md").read_text()
     assert "| VO probe MSE — field ↓ |" in report and "**" in report and "## Surprise by perturbation" in report
+    for model in results["models"]:  # each probe's cross-validated skill over the mean predictor, in the report
+        vo = results["metrics"]["vo"][model]["field"]
+        assert vo["cv_skill"] <= 1 and f"CV skill {vo['cv_skill']:.3f}" in report
     expected_plots = {"geometry_subspace_field_vs_offroad.png", "geometry_pca_field_vs_offroad.png", "rollout.png",
                       "surprise_field.png", "surprise_offroad.png"}
     assert set(results["plots"]) == expected_plots

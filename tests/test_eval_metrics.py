@@ -71,6 +71,7 @@ def test_vo_probe_is_near_zero_on_motion_embeddings_and_near_one_on_random_ones(
     bad = vo_probe.fit_and_evaluate(rand.select(train_eps), rand.select(test_eps), n_bootstrap=50)
     assert bad.mse.value > 0.8
     assert bad.lam >= good.lam  # noise features call for more regularisation
+    assert good.cv_skill > 0.99 and abs(bad.cv_skill) < 0.05  # skill: relative to the training mean
 
 
 def test_vo_probe_never_tests_on_training_episodes_and_pairs_stay_in_episode():

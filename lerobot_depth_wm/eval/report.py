@@ -179,9 +179,13 @@ def render_markdown(results: dict, plots: list[str]) -> str:
     if vo:
         parts += ["VO probe splits: " + "; ".join(
             f"{m}/{d}: train {v['train_dataset']} episodes {v['train_episodes']}, test {v['test_dataset']} episodes "
-            f"{v['test_episodes']}, lambda={v['lambda']:g}"
+            f"{v['test_episodes']}, lambda={v['lambda']:g}, CV skill {v['cv_skill']:.3f}"
             for m, per in vo.items() for d, v in per.items() if "train_episodes" in v
         ) + ".", ""]
+        parts += ["CV skill = 1 − (cross-validated MSE of the probe on its training split) / (the same for predicting "
+                  "the training mean): 1 = ego-motion decoded exactly, ≤ 0 = no linear motion signal in the "
+                  "embeddings, and then the probe MSE only measures how far held-out motion is from the training "
+                  "mean.", ""]
     skipped = results.get("skipped", [])
     if skipped:
         parts += ["Not computed: " + "; ".join(skipped) + ".", ""]

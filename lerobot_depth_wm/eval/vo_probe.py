@@ -10,6 +10,9 @@ Definition (what results.json / report.md call "VO probe MSE"):
     W = (X^T X + lambda I)^-1 X^T Y with an unpenalised intercept;
   - lambda    chosen on the probe-training split only, by episode-grouped K-fold cross-validation
     (whole episodes per fold; contiguous frame blocks when the split has a single episode);
+  - skill     1 - CV MSE(chosen lambda) / CV MSE(predicting the training folds' mean), on the same folds:
+    1 = motion decoded exactly, ~0 or below = no linear ego-motion signal in the embeddings (then the test
+    MSE only measures how far held-out motion is from the training mean);
   - metric    mean squared error over held-out pairs and target dimensions (standardised units), with an
     episode-level bootstrap interval; also in the original units (`mse_raw`) and per dimension
     (`mse_per_dim`: a dimension nearly constant on the training split dominates the standardised MSE of
@@ -66,17 +69,25 @@ class VOProbeResult:
     mse: Estimate
     lam: float
     cv_mse: dict[float, float]
+    cv_mse_mean: float  # the same folds, predicting each training fold's mean
     target_dims: list[int]
     train: tuple[str, list[int]]
     test: tuple[str, list[int]]
     n_train_pairs: int
     extra: dict = field(default_factory=dict)
 
+    @property
+    def cv_skill(self) -> float:
+        """1 - CV MSE of the chosen ridge / CV MSE of the mean predictor (see the module docstring)."""
+        return 1.0 - self.cv_mse[self.lam] / self.cv_mse_mean
+
     def to_dict(self) -> dict:
         return {
             "mse": self.mse.to_dict(),
             "lambda": self.lam,
             "cv_mse": {f"{k:g}": v for k, v in self.cv_mse.items()},
+            "cv_mse_mean_predictor": self.cv_mse_mean,
+            "cv_skill": self.cv_skill,
             "target_dims": self.target_dims,
             "train_dataset": self.train[0],
             "train_episodes": self.train[1],
@@ -149,15 +160,23 @@ def _cv_folds(groups: np.ndarray, n_folds: int) -> list[np.ndarray]:
     return [assign == i for i in range(k)]
 
 
-def select_lambda(x, y, groups, lambdas=DEFAULT_LAMBDAS, n_folds: int = DEFAULT_CV_FOLDS) -> tuple[float, dict[float, float]]:
-    """Lambda with the lowest episode-grouped cross-validated MSE on the training split."""
+def select_lambda(
+    x, y, groups, lambdas=DEFAULT_LAMBDAS, n_folds: int = DEFAULT_CV_FOLDS
+) -> tuple[float, dict[float, float], float]:
+    """Lambda with the lowest episode-grouped cross-validated MSE on the training split.
+
+    Returns (lambda, CV MSE per lambda, CV MSE of predicting each training fold's mean on the same folds).
+    """
     scores = np.zeros(len(lambdas))
+    mean_score = 0.0
     for val in _cv_folds(groups, n_folds):
         models = _ridge_path(x[~val], y[~val], lambdas)
         for i, model in enumerate(models):
             scores[i] += np.mean((_predict(model, x[val]) - y[val]) ** 2) * val.sum()
+        mean_score += np.mean((y[~val].mean(axis=0) - y[val]) ** 2) * val.sum()
     scores /= len(groups)
-    return float(lambdas[int(np.argmin(scores))]), {float(l): float(s) for l, s in zip(lambdas, scores)}
+    lam = float(lambdas[int(np.argmin(scores))])
+    return lam, {float(l): float(s) for l, s in zip(lambdas, scores)}, float(mean_score / len(groups))
 
 
 def fit_and_evaluate(
@@ -190,7 +209,7 @@ def fit_and_evaluate(
         raise ProbeError(f"VO probe: every delta_pose dimension is constant on {train.name!r}; nothing to regress.")
     y_tr_s = (y_tr[:, dims] - y_mean[dims]) / y_std[dims]
     y_te_s = (y_te[:, dims] - y_mean[dims]) / y_std[dims]
-    lam, cv = select_lambda(x_tr, y_tr_s, g_tr, lambdas, n_folds)
+    lam, cv, cv_mean = select_lambda(x_tr, y_tr_s, g_tr, lambdas, n_folds)
     model = _ridge_path(x_tr, y_tr_s, [lam])[0]
     pred_s = _predict(model, x_te)  # (m, d) standardised
     sq = (pred_s - y_te_s) ** 2  # (m, d)
@@ -202,6 +221,7 @@ def fit_and_evaluate(
         mse=mse,
         lam=lam,
         cv_mse=cv,
+        cv_mse_mean=cv_mean,
         target_dims=dims,
         train=(train.name, [int(e) for e in train_eps]),
         test=(test.name, [int(e) for e in test_eps]),
