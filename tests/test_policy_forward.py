@@ -52,6 +52,22 @@ def test_depth_branch_gets_no_gradient_and_rgb_branch_does(tiny_rgbd, policy_kit
     assert rgb2.grad.abs().sum() > 0
 
 
+def test_depth_alignment_is_one_minus_cosine_over_real_frames_and_teaches_rgb_only():
+    from lerobot_depth_wm.losses import depth_alignment_loss
+
+    d = torch.tensor([1.0, 0.0, 0.0])
+    z_depth = torch.stack([d, d, d, d])[None].requires_grad_()  # (1, 4, 3)
+    z_rgb = torch.tensor([[[3.0, 0, 0], [0, 2.0, 0], [-1.0, 0, 0], [1.0, 1.0, 0]]], requires_grad=True)
+    per_frame = torch.tensor([0.0, 1.0, 2.0, 1 - 2**-0.5])  # same direction, orthogonal, opposite, 45 degrees
+    assert depth_alignment_loss(z_rgb, z_depth).item() == pytest.approx(per_frame.mean().item(), abs=1e-6)
+    mask = torch.tensor([[True, True, False, True]])  # the opposite frame is padding
+    loss = depth_alignment_loss(z_rgb, z_depth, mask)
+    assert loss.item() == pytest.approx(per_frame[[0, 1, 3]].mean().item(), abs=1e-6)
+    loss.backward()
+    assert z_depth.grad is None  # the teacher side is detached inside the loss, whatever the caller did
+    assert z_rgb.grad[0, 2].abs().sum() == 0 and z_rgb.grad[0, 1].abs().sum() > 0  # padding gets no gradient
+
+
 def test_vanilla_trains_without_a_depth_key(tiny_rgb, policy_kit):
     kit = policy_kit(tiny_rgb, replinear_rank=0)
     batch = kit.batch()
