@@ -68,6 +68,20 @@ def test_depth_alignment_is_one_minus_cosine_over_real_frames_and_teaches_rgb_on
     assert z_rgb.grad[0, 2].abs().sum() == 0 and z_rgb.grad[0, 1].abs().sum() > 0  # padding gets no gradient
 
 
+def test_prediction_loss_is_masked_mse_with_gradient_into_the_targets():
+    from lerobot_depth_wm.losses import prediction_loss
+
+    pred = torch.zeros(1, 3, 2, requires_grad=True)
+    target = torch.tensor([[[1.0, 1.0], [2.0, 0.0], [9.0, 9.0]]], requires_grad=True)
+    mask = torch.tensor([[True, True, False]])
+    loss = prediction_loss(pred, target, mask)
+    assert loss.item() == pytest.approx((1 + 1 + 4 + 0) / 4)
+    loss.backward()
+    # No stop-gradient (LeWM): the encoder is trained through the targets too, equal and opposite to the prediction.
+    torch.testing.assert_close(target.grad, -pred.grad)
+    assert target.grad[0, :2].abs().sum() > 0 and target.grad[0, 2].abs().sum() == 0
+
+
 def test_vanilla_trains_without_a_depth_key(tiny_rgb, policy_kit):
     kit = policy_kit(tiny_rgb, replinear_rank=0)
     batch = kit.batch()
@@ -79,11 +93,15 @@ def test_vanilla_trains_without_a_depth_key(tiny_rgb, policy_kit):
 def test_padded_frames_never_train(tiny_rgbd, policy_kit):
     kit = policy_kit(tiny_rgbd, predictor_dropout=0.0)
     policy = kit.policy.train()
+    with torch.no_grad():  # AdaLN-zero starts blind to actions: give the modulation weights, as training would
+        for block in policy.model.predictor.blocks:
+            block.adaLN_modulation[-1].weight.normal_(std=0.05)
     batch = kit.batch([0, 1, 2, 3])
     pad = torch.zeros(4, 4, dtype=torch.bool)
     pad[0, 3] = True  # the last frame of clip 0 lies past its episode end
     action_pad = torch.zeros(4, 3, dtype=torch.bool)
     action_pad[0, 2] = True
+    action_pad[1, 2] = True  # clip 1: real frames, but its last action block is padding (pads are a suffix)
     padded = {**batch, f"{RGB}_is_pad": pad, f"{DEPTH}_is_pad": pad, "action_is_pad": action_pad}
     torch.manual_seed(0)
     loss_a, logs_a = policy.forward(padded)
@@ -92,6 +110,7 @@ def test_padded_frames_never_train(tiny_rgbd, policy_kit):
     garbage[RGB][0, 3] = torch.rand_like(garbage[RGB][0, 3])
     garbage[DEPTH][0, 3] = torch.rand_like(garbage[DEPTH][0, 3])
     garbage["action"][0, 2] = 5.0
+    garbage["action"][1, 2] = 5.0
     torch.manual_seed(0)
     loss_b, logs_b = policy.forward(garbage)
     torch.testing.assert_close(loss_b, loss_a)  # garbage in padded frames / actions changes nothing
