@@ -157,6 +157,15 @@ def test_rollout_similarity_is_one_for_the_true_dynamics_and_lower_for_a_wrong_o
     assert bad["h10"]["goal"]["value"] < 0.9
 
 
+def test_rollout_similarity_is_the_cosine_at_the_goal_and_its_mean_over_the_path():
+    target = np.tile(np.eye(3)[None], (2, 1, 1))  # (m=2, h=3, D=3)
+    pred = np.stack([2.0 * target[0], np.stack([[0.0, 1, 0], [1, 1, 0], -target[1, 2]])])
+    goal, traj, per_step = rollout.rollout_similarity(pred, target)
+    np.testing.assert_allclose(per_step, [[1, 1, 1], [0, 2**-0.5, -1]], atol=1e-9)  # scale-free, signed
+    np.testing.assert_allclose(goal, [1, -1], atol=1e-9)
+    np.testing.assert_allclose(traj, [1, (2**-0.5 - 1) / 3], atol=1e-9)
+
+
 # ------------------------------------------------------------------------------------------------ geometry
 def _anisotropic(n, dim, rng, shift=0.0):
     scales = 3.0 * 0.8 ** np.arange(dim)  # distinct variances: well-defined principal directions
