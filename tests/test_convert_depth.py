@@ -30,6 +30,9 @@ def test_nearest_resize_never_blends_and_crop_intrinsics():
     depth[::3, ::4] = 0.0
     out = D.crop_resize_depth(depth, 16)
     assert set(np.unique(out)) <= {0.0, 5.0}  # only source values, no averages across the edge
+    cols = np.tile(np.arange(60, dtype=np.float32), (40, 1))  # depth = source column, 60x40 -> centred 40x40
+    # Each output pixel takes the source pixel under its centre: columns 11, 13, .., 49 (symmetric), not 10..48.
+    np.testing.assert_array_equal(D.crop_resize_depth(cols, 20)[0], 10 + 2 * np.arange(20) + 1)
     k = D.resized_intrinsics(30, 30, 30, 20, 60, 40, 20)  # 60x40 -> centred 40x40 -> 20x20
     assert k == {"fx": 15.0, "fy": 15.0, "cx": 10.0, "cy": 10.0, "width": 20, "height": 20}
     rgb = np.zeros((40, 60, 3), np.uint8)
