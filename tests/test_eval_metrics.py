@@ -197,6 +197,18 @@ def test_geometry_of_separated_domains_with_different_subspaces():
     assert all(o >= f - 1e-9 for o, f in zip(g["subspace"]["overlap"], g["subspace"]["overlap_floor"]))
 
 
+def test_subspace_overlap_and_mean_angle_for_known_principal_angles():
+    # Points +-s_i e_i: covariance exactly diag(s^2), principal directions e1, e2, e3, e4 in that order.
+    spread = np.array([3.0, 2.0, 0.3, 0.1])
+    a = np.concatenate([np.diag(spread), -np.diag(spread)])  # (8, 4)
+    c, s = np.cos(np.radians(60)), np.sin(np.radians(60))
+    rot = np.array([[1, 0, 0, 0], [0, c, -s, 0], [0, s, c, 0], [0, 0, 0, 1.0]])  # e2 -> 60 degrees toward e3
+    curves = geometry.subspace_curves(a, a @ rot.T, k_max=2)
+    # k=1: both top directions are e1. k=2: principal angles 0 and 60 degrees, cosines 1 and 0.5.
+    np.testing.assert_allclose(curves["overlap"], [1.0, (1 + 0.25) / 2], atol=1e-9)
+    np.testing.assert_allclose(curves["mean_angle_deg"], [0.0, 30.0], atol=1e-6)
+
+
 def test_centroid_separation_units():
     rng = np.random.default_rng(2)
     a = rng.standard_normal((20000, 4)) * 2.0
