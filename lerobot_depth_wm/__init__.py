@@ -1,14 +1,35 @@
 """lerobot-depth-wm: depth-regularized JEPA world models (LeWM + depth teacher) as a LeRobot policy plugin.
 
-Importing the package registers the `depth_lewm` policy type, its LR schedule and its processor step.
+Importing the package is cheap, so `depth-wm --help` answers at once. The `depth_lewm` policy type, its LR
+schedule and its processor step register with LeRobot when LeRobot's plugin scan imports
+`lerobot_policy_depth_wm`, when `register()` is called, or on first use of the names below
+(`from lerobot_depth_wm import DepthLewmPolicy`).
 """
+
+import importlib
 
 from lerobot_depth_wm.video_backend import quiet_torchcodec_probe
 
 quiet_torchcodec_probe()  # before LeRobot's config defaults probe torchcodec (see video_backend.py)
 
-from lerobot_depth_wm.configuration_depth_lewm import DepthLewmConfig  # noqa: E402
-from lerobot_depth_wm.modeling_depth_lewm import DepthLewmPolicy  # noqa: E402
-from lerobot_depth_wm.processor_depth_lewm import make_depth_lewm_pre_post_processors  # noqa: E402
+_EXPORTS = {  # public name -> the module that defines (and registers) it
+    "DepthLewmConfig": "configuration_depth_lewm",
+    "DepthLewmPolicy": "modeling_depth_lewm",
+    "make_depth_lewm_pre_post_processors": "processor_depth_lewm",
+}
+__all__ = ["DepthLewmConfig", "DepthLewmPolicy", "make_depth_lewm_pre_post_processors", "register"]
 
-__all__ = ["DepthLewmConfig", "DepthLewmPolicy", "make_depth_lewm_pre_post_processors"]
+
+def register() -> None:
+    """Register `depth_lewm` with LeRobot (config type, LR schedule, processor step). Idempotent."""
+    for module in _EXPORTS.values():
+        importlib.import_module(f"{__name__}.{module}")
+
+
+def __getattr__(name: str):
+    if name not in _EXPORTS:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    register()
+    value = getattr(importlib.import_module(f"{__name__}.{_EXPORTS[name]}"), name)
+    globals()[name] = value
+    return value

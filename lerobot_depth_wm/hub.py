@@ -338,8 +338,7 @@ def build_model_card(
         "## Use",
         "",
         "```python",
-        "import lerobot_depth_wm  # registers the depth_lewm policy type",
-        "from lerobot_depth_wm.modeling_depth_lewm import DepthLewmPolicy",
+        "from lerobot_depth_wm import DepthLewmPolicy  # also registers the depth_lewm policy type",
         "",
         f'policy = DepthLewmPolicy.from_pretrained("{repo_id}")',
         "latents = policy.encode(images)  # (B, T, 3, H, W) float RGB in [0, 1] -> (B, T, D)",
@@ -438,8 +437,9 @@ def stage_checkpoint(
     source: str | Path, out_dir: Path, *, repo_id: str, results: dict | None = None, results_model: str | None = None
 ) -> Path:
     """Load a checkpoint or export strictly, merge it, and stage its repo contents in `out_dir`."""
-    import lerobot_depth_wm  # noqa: F401  (registers the policy type)
-    from lerobot_depth_wm.modeling_depth_lewm import DepthLewmPolicy
+    from lerobot_depth_wm import DepthLewmPolicy, register
+
+    register()  # the processor step too: the staged folder is saved with its processors
 
     from lerobot.configs.policies import PreTrainedConfig
 
@@ -593,8 +593,7 @@ def pull_pretrained(repo_id: str, *, revision: str | None = None, out_dir: str |
         )
     folder = Path(path)
     check_pretrained_files(folder, merged=True)
-    import lerobot_depth_wm  # noqa: F401
-    from lerobot_depth_wm.modeling_depth_lewm import DepthLewmPolicy
+    from lerobot_depth_wm import DepthLewmPolicy
 
     DepthLewmPolicy.from_pretrained(str(folder))  # strict: raises CheckpointError on any mismatch
     return folder

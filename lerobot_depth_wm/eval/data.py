@@ -313,10 +313,11 @@ def default_device() -> str:
 
 def load_policy(source: Source, device: str | None = None) -> EvalModel:
     """Load a depth_lewm pretrained folder (local, or downloaded from the Hub at its revision)."""
-    import lerobot_depth_wm  # noqa: F401  (registers the depth_lewm policy type)
     from lerobot.processor import NormalizerProcessorStep, PolicyProcessorPipeline
 
-    from lerobot_depth_wm.modeling_depth_lewm import DepthLewmPolicy
+    from lerobot_depth_wm import DepthLewmPolicy, register
+
+    register()  # the saved processors name this plugin's processor step
 
     if source.is_local:
         path = Path(source.location)
