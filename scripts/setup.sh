@@ -48,11 +48,18 @@ stamp="$VENV/.installed-$(sha256sum pyproject.toml | cut -c1-16)"
 if [ ! -f "$stamp" ]; then
     echo "Installing lerobot-depth-wm and its dependencies into $VENV (torch is ~3 GB the first time; cached after)"
     mkdir -p "$WHEELHOUSE"
-    # Fetch what the wheelhouse lacks (files already there are not downloaded again) ...
-    pip_ download --quiet --progress-bar off --dest "$WHEELHOUSE" \
-        --find-links "$WHEELHOUSE" '.[dev]' 'setuptools>=69'
-    # ... then install from it alone, so the install itself never touches the network.
-    pip_ install --quiet --progress-bar off --no-index --find-links "$WHEELHOUSE" -e '.[dev]'
+    offline_install() {  # from the wheelhouse alone, so the install itself never touches the network
+        "$VENV/bin/python" -m pip install --quiet --progress-bar off --no-index --find-links "$WHEELHOUSE" \
+            -e '.[dev]' >"$VENV/.install.log" 2>            -e '.[dev]' 'setuptools>=69' >"$VENV/.install.log" 2>&11
+    }
+    # A wheelhouse that already holds everything installs at once (the index is not even asked, ~1 min
+    # saved); otherwise fetch what it lacks (files already there are not downloaded again) and install.
+    if ! offline_install; then
+        pip_ download --quiet --progress-bar off --dest "$WHEELHOUSE" \
+            --find-links "$WHEELHOUSE" '.[dev]' 'setuptools>=69'
+        offline_install || { grep -v "^WARNING: Location '.*' is ignored" "$VENV/.install.log" >&2; exit 1; }
+    fi
+    rm -f "$VENV/.install.log"
     rm -f "$VENV"/.installed-*
     touch "$stamp"
 fi
