@@ -50,7 +50,7 @@ if [ ! -f "$stamp" ]; then
     mkdir -p "$WHEELHOUSE"
     offline_install() {  # from the wheelhouse alone, so the install itself never touches the network
         "$VENV/bin/python" -m pip install --quiet --progress-bar off --no-index --find-links "$WHEELHOUSE" \
-            -e '.[dev]' >"$VENV/.install.log" 2>            -e '.[dev]' 'setuptools>=69' >"$VENV/.install.log" 2>&11
+            -e '.[dev]' >"$VENV/.install.log" 2>&1
     }
     # A wheelhouse that already holds everything installs at once (the index is not even asked, ~1 min
     # saved); otherwise fetch what it lacks (files already there are not downloaded again) and install.
