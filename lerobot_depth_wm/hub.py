@@ -437,9 +437,7 @@ def stage_checkpoint(
     source: str | Path, out_dir: Path, *, repo_id: str, results: dict | None = None, results_model: str | None = None
 ) -> Path:
     """Load a checkpoint or export strictly, merge it, and stage its repo contents in `out_dir`."""
-    from lerobot_depth_wm import DepthLewmPolicy, register
-
-    register()  # the processor step too: the staged folder is saved with its processors
+    from lerobot_depth_wm import DepthLewmPolicy  # registers the policy type and its processor step
 
     from lerobot.configs.policies import PreTrainedConfig
 

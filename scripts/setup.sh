@@ -34,8 +34,12 @@ find_python() {
     exit 1
 }
 
-pip_() {  # pip, minus the notices about this machine's unused local index folders
-    "$VENV/bin/python" -m pip "$@" 2>&1 | { grep -v "^WARNING: Location '.*' is ignored" || true; }
+without_notices() {  # drop pip's notices about this machine's unused local index folders
+    grep -v "^WARNING: Location '.*' is ignored" || true
+}
+
+pip_() {
+    "$VENV/bin/python" -m pip "$@" 2>&1 | without_notices
 }
 
 if [ ! -x "$VENV/bin/python" ]; then
@@ -57,7 +61,7 @@ if [ ! -f "$stamp" ]; then
     if ! offline_install; then
         pip_ download --quiet --progress-bar off --dest "$WHEELHOUSE" \
             --find-links "$WHEELHOUSE" '.[dev]' 'setuptools>=69'
-        offline_install || { grep -v "^WARNING: Location '.*' is ignored" "$VENV/.install.log" >&2; exit 1; }
+        offline_install || { without_notices <"$VENV/.install.log" >&2; exit 1; }
     fi
     rm -f "$VENV/.install.log"
     rm -f "$VENV"/.installed-*

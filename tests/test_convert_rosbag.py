@@ -16,8 +16,8 @@ from dataset_conversion.sources.base import ReaderOptions
 SIZE = 32
 REPO_ROOT = Path(__file__).resolve().parents[1]
 # The project's shared/ folder sits inside the checkout or next to it, depending on the machine.
-SPOT = next((d for d in (REPO_ROOT / "shared" / "data" / "ros1_spot", REPO_ROOT.parent / "shared" / "data" / "ros1_spot")
-             if d.is_dir()), REPO_ROOT.parent / "shared" / "data" / "ros1_spot")
+_SPOT_DIRS = [root / "shared" / "data" / "ros1_spot" for root in (REPO_ROOT, REPO_ROOT.parent)]
+SPOT = next((d for d in _SPOT_DIRS if d.is_dir()), _SPOT_DIRS[-1])
 
 
 def run(src, out, **kw):
