@@ -57,6 +57,9 @@ def configure_eval_parser(parser: argparse.ArgumentParser) -> None:
                            "episode split.")
     what.add_argument("--probe-test-fraction", type=float, default=0.2,
                       help="fraction of episodes held out from VO-probe training.")
+    what.add_argument("--vo-gap", type=int, default=1, metavar="K",
+                      help="VO probe pairs are frames t and t+K of one episode; the target is the camera motion "
+                           "composed in SE(3) over the K steps.")
     what.add_argument("--horizons", default=",".join(map(str, DEFAULTS_R.horizons)),
                       help="rollout horizons h in model steps (comma-separated).")
     what.add_argument("--window-stride", type=int, default=DEFAULTS_R.stride, help="frames between rollout window starts.")
@@ -98,6 +101,7 @@ def options_from_args(args: argparse.Namespace) -> EvalOptions:
         metrics=metrics,
         probe_train=args.probe_train,
         probe_test_fraction=args.probe_test_fraction,
+        vo_gap=args.vo_gap,
         revision=args.revision,
         image_key=args.image_key,
         device=args.device,

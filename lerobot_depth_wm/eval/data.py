@@ -10,6 +10,7 @@ Clips and windows are then assembled from the cache (eval/clips.py), never by re
 
 from __future__ import annotations
 
+import copy
 import hashlib
 import json
 import os
@@ -29,6 +30,7 @@ from lerobot_depth_wm.video_backend import DEFAULT_VIDEO_BACKEND, quiet_torchcod
 RGB_KEY = "observation.images.rgb"
 ACTION_KEY = "action"
 DELTA_POSE_KEY = "delta_pose"
+STATE_KEY = "observation.state"
 DECODE_CHUNK = 256  # frames decoded per call (bounds memory for long episodes)
 _REPO_ID = re.compile(r"^[\w.-]+/[\w.-]+$")
 
@@ -99,6 +101,7 @@ class EvalDataset:
         episode_index / frame_index: (n,) per frame; rows are sorted by episode, then frame.
         actions: (n, A) raw `action` (frame t -> t+1).
         delta_pose: (n, 6) or None when the dataset has no `delta_pose` (no VO probe then).
+        state: (n, 7) odometry pose relative to the episode start, or None (no VO oracle row then).
     """
 
     source: Source
@@ -109,6 +112,7 @@ class EvalDataset:
     actions: np.ndarray
     delta_pose: np.ndarray | None
     commit: str | None = None
+    state: np.ndarray | None = None
 
     @property
     def name(self) -> str:
@@ -203,7 +207,7 @@ def load_dataset(source: Source, image_key: str = RGB_KEY) -> EvalDataset:
                 f"Dataset {source.name!r} has no {key!r} feature (it has {sorted(features)}). The evaluation needs "
                 f"the dataset contract of docs/architecture.md; pass --image-key for another camera key."
             )
-    cols = ["episode_index", "frame_index", ACTION_KEY] + ([DELTA_POSE_KEY] if DELTA_POSE_KEY in features else [])
+    cols = ["episode_index", "frame_index", ACTION_KEY] + [k for k in (DELTA_POSE_KEY, STATE_KEY) if k in features]
     table = ds.hf_dataset.select_columns(cols).with_format("numpy")[:]
     episode_index = np.asarray(table["episode_index"], dtype=np.int64)
     frame_index = np.asarray(table["frame_index"], dtype=np.int64)
@@ -219,6 +223,7 @@ def load_dataset(source: Source, image_key: str = RGB_KEY) -> EvalDataset:
         actions=np.asarray(table[ACTION_KEY], dtype=np.float32),
         delta_pose=np.asarray(table[DELTA_POSE_KEY], dtype=np.float32) if DELTA_POSE_KEY in table else None,
         commit=_hub_commit(source, "dataset"),
+        state=np.asarray(table[STATE_KEY], dtype=np.float32) if STATE_KEY in table else None,
     )
 
 
@@ -238,6 +243,7 @@ class EvalModel:
         self.device = device
         self.path = path
         self.commit = commit
+        self.weights_id: str | None = None  # set for weights that exist only in memory (the untrained twin)
         cfg = policy.config
         self.history_size = int(cfg.history_size)
         self.frameskip = int(getattr(cfg, "frameskip", 1))
@@ -261,6 +267,8 @@ class EvalModel:
         }
 
     def fingerprint(self) -> str:
+        if self.weights_id:
+            return self.weights_id
         h = hashlib.sha256()
         for name in ("config.json", "model.safetensors"):
             p = self.path / name
@@ -285,6 +293,36 @@ class EvalModel:
         if tuple(x.shape[-2:]) != self.image_size:
             x = F.interpolate(x, size=self.image_size, mode="bilinear", antialias=True, align_corners=False)
         return self.policy.encode(x[:, None])[:, 0].float().cpu()  # (B, 1, 3, H, W) -> (B, D)
+
+    def untrained(self, seed: int, name: str) -> "EvalModel":
+        """The same architecture and config, randomly initialised with `seed` (the VO probe's untrained row)."""
+        cfg = copy.deepcopy(self.policy.config)
+        with torch.random.fork_rng(devices=[]):
+            torch.manual_seed(seed)
+            policy = type(self.policy)(cfg)
+        twin = EvalModel(Source(name, self.source.location, self.source.is_local), policy, self.normalizer,
+                         self.device, self.path)
+        twin.weights_id = "untrained" + hashlib.sha256(
+            f"{seed}|{sorted(self.describe()['config'].items())}|{sum(p.numel() for p in policy.parameters())}".encode()
+        ).hexdigest()[:16]
+        return twin
+
+    def backbone_view(self) -> "EvalModel":
+        """This model with `encode` returning the encoder's output (a DINOv2 CLS token) before the projector."""
+        view = copy.copy(self)
+        view.source = Source(f"{self.name} (CLS)", self.source.location, self.source.is_local, self.source.revision)
+        view.weights_id = self.fingerprint() + "-cls"
+        view.encode = view._encode_backbone
+        return view
+
+    @torch.inference_mode()
+    def _encode_backbone(self, images: torch.Tensor) -> torch.Tensor:
+        """(B, 3, H, W) uint8 or float [0, 1] -> (B, width) encoder outputs, before the projector."""
+        x = images.to(self.device)
+        x = x.float() / 255.0 if not x.is_floating_point() else x.float()
+        if tuple(x.shape[-2:]) != self.image_size:
+            x = F.interpolate(x, size=self.image_size, mode="bilinear", antialias=True, align_corners=False)
+        return self.policy.model.encoder(x).float().cpu()
 
     @torch.inference_mode()
     def predict(self, latents: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:

@@ -57,6 +57,11 @@ def best_models(row: Row) -> set[str]:
     return {m for m, v in values.items() if v == best}
 
 
+def _out_of_domain(vo: dict, d: str) -> bool:
+    """Whether the probe tested on dataset d was fit on another dataset (then its mean motion differs)."""
+    return any(per.get(d, {}).get("train_dataset") not in (None, d) for per in vo.values())
+
+
 def table_rows(results: dict) -> list[Row]:
     """The Table-1-style rows present in `results` (see `evaluate` in eval/suite.py for its layout)."""
     models = list(results["models"])
@@ -75,7 +80,11 @@ def table_rows(results: dict) -> list[Row]:
 
     for d in datasets:
         if "vo" in r:
+            rows.append(Row(f"VO probe planar MSE (dx, dy, dyaw) — {d}", DOWN, cells(lambda m: r["vo"][m][d]["planar_mse"])))
             rows.append(Row(f"VO probe MSE — {d}", DOWN, cells(lambda m: r["vo"][m][d]["mse"])))
+            if _out_of_domain(r["vo"], d):
+                rows.append(Row(f"VO probe MSE, re-centred on {d}'s mean — {d}", DOWN,
+                                cells(lambda m: r["vo"][m][d]["mse_recentred"])))
             rows.append(Row(f"VO probe MSE, raw units — {d}", DOWN, cells(lambda m: r["vo"][m][d]["mse_raw"])))
     for d in datasets:
         if "surprise" in r:
@@ -135,6 +144,53 @@ def _perturbation_tables(results: dict) -> str:
     return "\n".join(parts)
 
 
+def _sanity_cell(result: dict | None, key: str) -> str:
+    if not result or result.get(key) is None:
+        return "–"
+    return format_cell(result[key])
+
+
+def vo_sanity_tables(results: dict) -> str:
+    """The "VO probe sanity" tables: one per dataset, one row per feature set (see eval/vo_probe.py)."""
+    sanity = results["metrics"].get("vo_sanity")
+    if not sanity:
+        return ""
+    gap = results["settings"].get("vo_gap", 1)
+    parts = ["## VO probe sanity", "",
+             f"The same pairs (frames t and t+{gap}), splits, ridge and episode-grouped CV for every row: oracle = "
+             "observation.state of t+k in the frame of t (skill ~1 proves pairing, splits, ridge and CV); raw pixels "
+             f"= PCA of the frames; untrained = the same architecture randomly initialised; each model; a DINOv2 "
+             "reference also on its frozen CLS token. MSE in training-standardised units; the planar MSE averages "
+             "dx, dy, dyaw. Out of domain (probe fit on another dataset), the re-centred MSE removes each "
+             "dimension's mean error on that dataset, i.e. target and prediction are both re-centred on the "
+             "dataset's own mean, so a different mean speed does not count. The oracle out of domain is ~1 only when "
+             "both datasets share the body-camera extrinsic. CV skill has no interval (it is a training-split "
+             "statistic); the other cells carry 95% episode-bootstrap intervals.", ""]
+    for d in results["datasets"]:
+        rows = {name: per.get(d) for name, per in sanity.items() if per.get(d)}
+        if not rows:
+            continue
+        dims = [n for n in vo_probe.DELTA_POSE_NAMES if any(n in (v.get("mse_per_dim") or {}) for v in rows.values())]
+        ood = any(v.get("train_dataset") != d for v in rows.values())
+        head = ["Features", "dim", "CV skill ↑", "Held-out skill ↑", "Planar MSE ↓", "MSE ↓"]
+        head += ["Planar MSE, re-centred ↓", "MSE, re-centred ↓"] if ood else []
+        head += [f"{n} ↓" for n in dims]
+        lines = ["| " + " | ".join(head) + " |", "|---" * len(head) + "|"]
+        for name, v in rows.items():
+            cells = [name, str(v.get("feature_dim", "–")), f"{v['cv_skill']:.4f}", _sanity_cell(v, "heldout_skill"),
+                     _sanity_cell(v, "planar_mse"), _sanity_cell(v, "mse")]
+            if ood:
+                cells += [_sanity_cell(v, "planar_mse_recentred"), _sanity_cell(v, "mse_recentred")]
+            per_dim = v.get("mse_per_dim") or {}
+            cells += [_fmt(per_dim[n]) if n in per_dim else "–" for n in dims]
+            lines.append("| " + " | ".join(cells) + " |")
+        first = next(iter(rows.values()))
+        where = (f"probe fit on {first['train_dataset']} episodes {first['train_episodes']}, tested on {d} episodes "
+                 f"{first['test_episodes']}")
+        parts += [f"### {d}", "", "\n".join(lines), "", where + ".", ""]
+    return "\n".join(parts)
+
+
 def _sources_tables(results: dict) -> str:
     lines = ["## Models", "", "| Model | Source | Revision | Commit | Encoder | Params | Depth weight |", "|---|---|---|---|---|---|---|"]
     for m, info in results["models"].items():
@@ -189,7 +245,7 @@ def render_markdown(results: dict, plots: list[str]) -> str:
     skipped = results.get("skipped", [])
     if skipped:
         parts += ["Not computed: " + "; ".join(skipped) + ".", ""]
-    parts += [_perturbation_tables(results), _sources_tables(results), "", "## Settings", "", "```json",
+    parts += [vo_sanity_tables(results), _perturbation_tables(results), _sources_tables(results), "", "## Settings", "", "```json",
               json.dumps(results["settings"], indent=2), "```", ""]
     if plots:
         parts += ["## Plots", ""] + [f"![{p}]({p})" for p in plots] + [""]

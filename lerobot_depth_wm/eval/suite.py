@@ -53,6 +53,7 @@ class EvalOptions:
         cache_dir: latent cache folder; None = `<out_dir>/cache`; "" disables the disk cache.
         n_bootstrap: bootstrap resamples per interval.
         seed: seeds splits, subsampling and teleport targets.
+        vo_gap: VO probe pairs are frames t and t+vo_gap (target: the delta_pose composed over vo_gap steps).
     """
 
     metrics: tuple[str, ...] = METRICS
@@ -69,11 +70,14 @@ class EvalOptions:
     rollout: rollout_mod.RolloutSettings = field(default_factory=rollout_mod.RolloutSettings)
     geometry: geometry_mod.GeometrySettings = field(default_factory=geometry_mod.GeometrySettings)
     plots: bool = True
+    vo_gap: int = vo_probe.DEFAULT_GAP
 
     def __post_init__(self):
         unknown = [m for m in self.metrics if m not in METRICS]
         if unknown or not self.metrics:
             raise ConfigError(f"--metrics: unknown {unknown or 'empty list'}; choose from {','.join(METRICS)}.")
+        if int(self.vo_gap) < 1:
+            raise ConfigError(f"--vo-gap {self.vo_gap}: the VO probe's frame gap must be >= 1.")
 
 
 def _as_specs(items) -> list[str]:
@@ -83,16 +87,10 @@ def _as_specs(items) -> list[str]:
     return list(items)
 
 
-def _vo_for_model(encoded: dict[str, EncodedDataset], options: EvalOptions, skipped: list[str], model: str) -> dict:
+def _vo_rows(splits: dict[str, vo_probe.ProbeSplit], options: EvalOptions, skipped: list[str], row: str) -> dict:
+    """One probe row: {dataset: result} with the suite's splits (each dataset's own, or --probe-train's)."""
     out = {}
-    splits = {
-        d: vo_probe.ProbeSplit(e.latents["rgb"], e.delta_pose, e.episode_index, d)
-        for d, e in encoded.items() if e.delta_pose is not None
-    }
-    for d in encoded:
-        if d not in splits:
-            skipped.append(f"VO probe on {d} (no delta_pose feature)")
-    kw = {"n_bootstrap": options.n_bootstrap, "seed": options.seed}
+    kw = {"gap": options.vo_gap, "n_bootstrap": options.n_bootstrap, "seed": options.seed}
     try:
         if options.probe_train is None:
             for d, split in splits.items():
@@ -100,7 +98,7 @@ def _vo_for_model(encoded: dict[str, EncodedDataset], options: EvalOptions, skip
                     tr, te = vo_probe.split_episodes(split.episode_index, options.probe_test_fraction, options.seed)
                     out[d] = vo_probe.fit_and_evaluate(split.select(tr), split.select(te), **kw).to_dict()
                 except vo_probe.ProbeError as err:
-                    skipped.append(f"VO probe of {model} on {d}: {err}")
+                    skipped.append(f"VO probe of {row} on {d}: {err}")
         else:
             p = splits[options.probe_train]
             tr, te = vo_probe.split_episodes(p.episode_index, options.probe_test_fraction, options.seed)
@@ -108,8 +106,78 @@ def _vo_for_model(encoded: dict[str, EncodedDataset], options: EvalOptions, skip
                 test = split.select(te) if d == options.probe_train else split
                 out[d] = vo_probe.fit_and_evaluate(p.select(tr), test, **kw).to_dict()
     except vo_probe.ProbeError as err:
-        skipped.append(f"VO probe of {model} (probe-train {options.probe_train}): {err}")
+        skipped.append(f"VO probe of {row} (probe-train {options.probe_train}): {err}")
     return out
+
+
+def _latent_splits(encoded: dict[str, EncodedDataset], key: str = "rgb") -> dict[str, vo_probe.ProbeSplit]:
+    return {d: vo_probe.ProbeSplit(e.latents[key], e.delta_pose, e.episode_index, d)
+            for d, e in encoded.items() if e.delta_pose is not None}
+
+
+def _vo_for_model(encoded: dict[str, EncodedDataset], options: EvalOptions, skipped: list[str], model: str) -> dict:
+    for d, e in encoded.items():
+        if e.delta_pose is None:
+            skipped.append(f"VO probe on {d} (no delta_pose feature)")
+    return _vo_rows(_latent_splits(encoded), options, skipped, model)
+
+
+def _vo_oracle(data: dict, options: EvalOptions, skipped: list[str]) -> dict:
+    """The oracle row: observation.state pairs, as the pose of t+k in the frame of t (see eval/vo_probe.py)."""
+    splits = {d: vo_probe.ProbeSplit(ds.state, ds.delta_pose, ds.episode_index, d, "relative_pose")
+              for d, ds in data.items() if ds.delta_pose is not None and ds.state is not None}
+    if options.probe_train is not None and options.probe_train not in splits:
+        skipped.append(f"VO oracle row (--probe-train {options.probe_train} has no observation.state)")
+        return {}
+    skipped += [f"VO oracle row on {d} (no observation.state)" for d, ds in data.items()
+                if ds.delta_pose is not None and ds.state is None]
+    return _vo_rows(splits, options, skipped, "oracle")
+
+
+def _small_frames(ds) -> np.ndarray:
+    """(n, 3 S S) every frame of `ds`, resized to S = RAW_PIXEL_SIZE px, in [0, 1] (one decode per frame)."""
+    import torch.nn.functional as F
+    from tqdm import tqdm
+
+    size, out = vo_probe.RAW_PIXEL_SIZE, []
+    bar = tqdm(total=ds.n_frames, desc=f"raw pixels of {ds.name}", unit="frame")
+    for _, frames in ds.iter_frames():
+        x = F.interpolate(frames.float() / 255.0, size=(size, size), mode="bilinear", antialias=True, align_corners=False)
+        out.append(x.flatten(1).numpy())  # (k, 3 S S)
+        bar.update(len(frames))
+    bar.close()
+    return np.concatenate(out)
+
+
+def _vo_raw_pixels(data: dict, options: EvalOptions, skipped: list[str]) -> dict:
+    """The raw-pixel row: PCA of frames, fit on the probe-training episodes only; pairs and differences."""
+    have = {d: ds for d, ds in data.items() if ds.delta_pose is not None}
+    frames = {d: _small_frames(ds) for d, ds in have.items()}
+
+    def pca_on(d):
+        tr, _ = vo_probe.split_episodes(have[d].episode_index, options.probe_test_fraction, options.seed)
+        return vo_probe.PixelPCA(frames[d][np.isin(have[d].episode_index, tr)])
+
+    def split(d, pca):
+        return vo_probe.ProbeSplit(pca.transform(frames[d]), have[d].delta_pose, have[d].episode_index, d, "concat_diff")
+
+    try:
+        if options.probe_train is None:
+            out = {}
+            for d in have:
+                out.update(_vo_rows({d: split(d, pca_on(d))}, options, skipped, "raw pixels"))
+            return out
+        pca = pca_on(options.probe_train)
+        return _vo_rows({d: split(d, pca) for d in have}, options, skipped, "raw pixels")
+    except vo_probe.ProbeError as err:
+        skipped.append(f"VO raw-pixel row: {err}")
+        return {}
+
+
+def _architecture_key(model) -> str:
+    """Models sharing this key have the same untrained twin (training-only settings are left out)."""
+    cfg = {k: v for k, v in model.describe()["config"].items() if k != "depth_weight"}
+    return json.dumps(cfg, sort_keys=True)
 
 
 def evaluate(policies, datasets, out_dir, options: EvalOptions | None = None, *, overwrite: bool = False) -> dict:
@@ -161,6 +229,11 @@ def evaluate(policies, datasets, out_dir, options: EvalOptions | None = None, *,
     skipped: list[str] = []
     raw_surprise: dict[str, dict] = {}
     rgb_latents: dict[str, dict[str, tuple[np.ndarray, np.ndarray]]] = {}
+    sanity: dict[str, dict] = {}  # VO probe sanity rows: {row: {dataset: result}}
+    if "vo" in options.metrics:
+        sanity["oracle"] = _vo_oracle(data, options, skipped)
+        sanity["raw pixels"] = _vo_raw_pixels(data, options, skipped)
+    untrained_of: dict[str, str] = {}  # architecture -> its untrained row
     for src in model_sources:
         model = load_policy(src, options.device)
         models_info[src.name] = model.describe()
@@ -175,6 +248,21 @@ def evaluate(policies, datasets, out_dir, options: EvalOptions | None = None, *,
         rgb_latents[src.name] = {d: (e.latents["rgb"], e.episode_index) for d, e in encoded.items()}
         if "vo" in options.metrics:
             metrics["vo"][src.name] = _vo_for_model(encoded, options, skipped, src.name)
+            arch = _architecture_key(model)
+            if arch not in untrained_of:
+                row = f"untrained ({src.name})"
+                untrained_of[arch] = row
+                twin = model.untrained(vo_probe.UNTRAINED_SEED, row)
+                twin_enc = {d: encode_dataset(twin, ds, cache, None, options.batch_size) for d, ds in data.items()}
+                sanity[row] = _vo_rows(_latent_splits(twin_enc), options, skipped, row)
+                del twin, twin_enc
+            models_info[src.name]["untrained_row"] = untrained_of[arch]
+            sanity[src.name] = metrics["vo"][src.name]
+            if models_info[src.name]["config"].get("encoder_type") == "dinov2":
+                view = model.backbone_view()
+                cls_enc = {d: encode_dataset(view, ds, cache, None, options.batch_size) for d, ds in data.items()}
+                sanity[f"{src.name} (frozen CLS)"] = _vo_rows(_latent_splits(cls_enc), options, skipped, view.name)
+                del view, cls_enc
         if "surprise" in options.metrics:
             metrics["surprise"][src.name], raw_surprise[src.name] = {}, {}
             for d, e in encoded.items():
@@ -190,6 +278,8 @@ def evaluate(policies, datasets, out_dir, options: EvalOptions | None = None, *,
             }
         del model, encoded
 
+    if "vo" in options.metrics:
+        metrics["vo_sanity"] = sanity
     pca: dict[str, dict[str, dict]] = {}
     if "geometry" in options.metrics:
         for m, per_ds in rgb_latents.items():
@@ -205,6 +295,9 @@ def evaluate(policies, datasets, out_dir, options: EvalOptions | None = None, *,
         "probe_train": options.probe_train,
         "probe_test_fraction": options.probe_test_fraction,
         "vo_lambdas": list(vo_probe.DEFAULT_LAMBDAS),
+        "vo_gap": options.vo_gap,
+        "vo_raw_pixels": {"size": vo_probe.RAW_PIXEL_SIZE, "components": vo_probe.RAW_PIXEL_COMPONENTS},
+        "vo_untrained_seed": vo_probe.UNTRAINED_SEED,
         "surprise": options.surprise.to_dict(),
         "rollout": options.rollout.to_dict(),
         "geometry": options.geometry.to_dict(),
