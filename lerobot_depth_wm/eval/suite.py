@@ -135,7 +135,8 @@ def _vo_oracle(data: dict, options: EvalOptions, skipped: list[str]) -> dict:
 
 
 def _small_frames(ds) -> np.ndarray:
-    """(n, 3 S S) every frame of `ds`, resized to S = RAW_PIXEL_SIZE px, in [0, 1] (one decode per frame)."""
+    """(n, 3 S S) uint8: every frame of `ds` resized to S = RAW_PIXEL_SIZE px (one decode per frame)."""
+    import torch
     import torch.nn.functional as F
     from tqdm import tqdm
 
@@ -143,7 +144,7 @@ def _small_frames(ds) -> np.ndarray:
     bar = tqdm(total=ds.n_frames, desc=f"raw pixels of {ds.name}", unit="frame")
     for _, frames in ds.iter_frames():
         x = F.interpolate(frames.float() / 255.0, size=(size, size), mode="bilinear", antialias=True, align_corners=False)
-        out.append(x.flatten(1).numpy())  # (k, 3 S S)
+        out.append((x.flatten(1).clamp(0, 1) * 255).round().to(torch.uint8).numpy())  # (k, 3 S S) uint8
         bar.update(len(frames))
     bar.close()
     return np.concatenate(out)
@@ -156,7 +157,7 @@ def _vo_raw_pixels(data: dict, options: EvalOptions, skipped: list[str]) -> dict
 
     def pca_on(d):
         tr, _ = vo_probe.split_episodes(have[d].episode_index, options.probe_test_fraction, options.seed)
-        return vo_probe.PixelPCA(frames[d][np.isin(have[d].episode_index, tr)])
+        return vo_probe.PixelPCA(frames[d][np.isin(have[d].episode_index, tr)], seed=options.seed)
 
     def split(d, pca):
         return vo_probe.ProbeSplit(pca.transform(frames[d]), have[d].delta_pose, have[d].episode_index, d, "concat_diff")
@@ -296,7 +297,8 @@ def evaluate(policies, datasets, out_dir, options: EvalOptions | None = None, *,
         "probe_test_fraction": options.probe_test_fraction,
         "vo_lambdas": list(vo_probe.DEFAULT_LAMBDAS),
         "vo_gap": options.vo_gap,
-        "vo_raw_pixels": {"size": vo_probe.RAW_PIXEL_SIZE, "components": vo_probe.RAW_PIXEL_COMPONENTS},
+        "vo_raw_pixels": {"size": vo_probe.RAW_PIXEL_SIZE, "components": vo_probe.RAW_PIXEL_COMPONENTS,
+                          "max_fit_frames": vo_probe.RAW_PIXEL_MAX_FIT},
         "vo_untrained_seed": vo_probe.UNTRAINED_SEED,
         "surprise": options.surprise.to_dict(),
         "rollout": options.rollout.to_dict(),

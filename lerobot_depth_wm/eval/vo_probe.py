@@ -31,8 +31,9 @@ Sanity rows (report.md "VO probe sanity"), all through the same fit:
     correct pipeline gives skill ~1 in domain. (The literal [state_t, state_{t+k}] is not linear in the target
     once the heading varies within an episode.) Fit on one dataset and tested on another, the oracle is only
     ~1 when both share the body-camera extrinsic: a different camera height or pitch changes the map.
-  - raw pixels  PCA (top `RAW_PIXEL_COMPONENTS` of frames resized to `RAW_PIXEL_SIZE` px, fit on the
-    probe-training episodes only); pair feature = [p_t, p_{t+k}, p_{t+k} - p_t];
+  - raw pixels  PCA (top `RAW_PIXEL_COMPONENTS` = 64 components of RGB frames resized to `RAW_PIXEL_SIZE` =
+    32 px, fit on the probe-training episodes only, at most 4000 of their frames); pair feature =
+    [p_t, p_{t+k}, p_{t+k} - p_t];
   - untrained   the same policy architecture, randomly initialised (seed `UNTRAINED_SEED`), through the same
     encode path; one row per distinct architecture (models differing only in training weights share it);
   - DINOv2 CLS  a frozen DINOv2 reference probed on its backbone's CLS token (as the seed paper does), next
@@ -60,6 +61,7 @@ DELTA_POSE_NAMES = ("dx", "dy", "dz", "droll", "dpitch", "dyaw")
 PLANAR_DIMS = (0, 1, 5)  # dx, dy, dyaw
 RAW_PIXEL_SIZE = 32
 RAW_PIXEL_COMPONENTS = 64
+RAW_PIXEL_MAX_FIT = 4000  # frames the PCA is fit on (seeded subsample beyond)
 UNTRAINED_SEED = 0
 PAIR_MODES = ("concat", "concat_diff", "relative_pose")
 
@@ -224,18 +226,23 @@ def split_episodes(episodes, test_fraction: float = DEFAULT_TEST_FRACTION, seed:
 
 # ----------------------------------------------------------------------------------------------- raw pixels
 class PixelPCA:
-    """Top principal components of flattened frames, fit on the probe-training frames only."""
+    """Top principal components of flattened frames, fit on (at most `RAW_PIXEL_MAX_FIT` of) the probe-training
+    frames only."""
 
-    def __init__(self, frames: np.ndarray, n_components: int = RAW_PIXEL_COMPONENTS):
-        """frames: (n, P) flattened pixels in [0, 1]."""
-        x = np.asarray(frames, np.float64)
-        self.mean = x.mean(axis=0)
+    def __init__(self, frames: np.ndarray, n_components: int = RAW_PIXEL_COMPONENTS, seed: int = 0):
+        """frames: (n, P) flattened uint8 pixels."""
+        if len(frames) > RAW_PIXEL_MAX_FIT:  # a seeded subsample bounds the SVD's cost on long datasets
+            frames = frames[np.sort(np.random.default_rng(seed).choice(len(frames), RAW_PIXEL_MAX_FIT, replace=False))]
+        x = np.asarray(frames, np.float64) / 255.0
+        self.mean = x.mean(axis=0)  # (P,)
         _, _, vt = np.linalg.svd(x - self.mean, full_matrices=False)
         self.components = vt[:n_components]  # (c, P)
 
-    def transform(self, frames: np.ndarray) -> np.ndarray:
-        """(n, P) -> (n, c) coefficients."""
-        return ((np.asarray(frames, np.float64) - self.mean) @ self.components.T).astype(np.float32)
+    def transform(self, frames: np.ndarray, chunk: int = 4096) -> np.ndarray:
+        """(n, P) uint8 -> (n, c) float32 coefficients."""
+        out = [((np.asarray(frames[lo : lo + chunk], np.float64) / 255.0 - self.mean) @ self.components.T)
+               for lo in range(0, len(frames), chunk)]
+        return np.concatenate(out).astype(np.float32) if out else np.zeros((0, len(self.components)), np.float32)
 
 
 def _standardiser(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
