@@ -124,12 +124,13 @@ def test_every_report_has_the_sanity_rows_and_the_oracle_tops_them(built_in, tmp
         depth_weight=0.0, replinear_rank=0, embed_dim=DINO_EMBED,
     )
     options = EvalOptions(metrics=("vo",), probe_train="field", n_bootstrap=50, plots=False, cache_dir="")
-    results = evaluate({"lewm": str(lewm), "dino": str(dino)},
+    results = evaluate({"lewm": str(lewm), "lewm_again": str(lewm), "dino": str(dino)},
                        {"field": str(built_in["field"]), "other": str(built_in["other"])}, tmp_path / "out", options)
     sanity = results["metrics"]["vo_sanity"]
-    assert set(sanity) == {"oracle", "raw pixels", "untrained (lewm)", "lewm", "untrained (dino)", "dino",
-                           "dino (frozen CLS)"}
-    assert results["models"]["lewm"]["untrained_row"] == "untrained (lewm)"
+    assert set(sanity) == {"oracle", "raw pixels", "untrained (lewm)", "lewm", "lewm_again", "untrained (dino)", "dino",
+                           "dino (frozen CLS)"}  # one untrained row per architecture
+    assert results["models"]["lewm_again"]["untrained_row"] == "untrained (lewm)"
+    assert results["models"]["dino"]["untrained_row"] == "untrained (dino)"
     field = {row: per["field"] for row, per in sanity.items()}
     assert len({json.dumps(v["test_episodes"]) for v in field.values()}) == 1  # one split for every row
     oracle = field["oracle"]

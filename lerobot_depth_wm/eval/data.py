@@ -294,6 +294,13 @@ class EvalModel:
             x = F.interpolate(x, size=self.image_size, mode="bilinear", antialias=True, align_corners=False)
         return self.policy.encode(x[:, None])[:, 0].float().cpu()  # (B, 1, 3, H, W) -> (B, D)
 
+    def architecture(self) -> str:
+        """What the untrained twin depends on: encoder type, input size and every parameter's name and shape
+        (models that differ only in training settings or weights share it)."""
+        shapes = sorted((k, tuple(v.shape)) for k, v in self.policy.state_dict().items())
+        cfg = self.policy.config
+        return json.dumps([cfg.encoder_type, list(self.image_size), shapes])
+
     def untrained(self, seed: int, name: str) -> "EvalModel":
         """The same architecture and config, randomly initialised with `seed` (the VO probe's untrained row)."""
         cfg = copy.deepcopy(self.policy.config)
@@ -302,9 +309,7 @@ class EvalModel:
             policy = type(self.policy)(cfg)
         twin = EvalModel(Source(name, self.source.location, self.source.is_local), policy, self.normalizer,
                          self.device, self.path)
-        twin.weights_id = "untrained" + hashlib.sha256(
-            f"{seed}|{sorted(self.describe()['config'].items())}|{sum(p.numel() for p in policy.parameters())}".encode()
-        ).hexdigest()[:16]
+        twin.weights_id = "untrained" + hashlib.sha256(f"{seed}|{self.architecture()}".encode()).hexdigest()[:16]
         return twin
 
     def backbone_view(self) -> "EvalModel":

@@ -175,12 +175,6 @@ def _vo_raw_pixels(data: dict, options: EvalOptions, skipped: list[str]) -> dict
         return {}
 
 
-def _architecture_key(model) -> str:
-    """Models sharing this key have the same untrained twin (training-only settings are left out)."""
-    cfg = {k: v for k, v in model.describe()["config"].items() if k != "depth_weight"}
-    return json.dumps(cfg, sort_keys=True)
-
-
 def evaluate(policies, datasets, out_dir, options: EvalOptions | None = None, *, overwrite: bool = False) -> dict:
     """Evaluate every policy on every dataset and write results.json, report.md and the PNG plots.
 
@@ -249,7 +243,7 @@ def evaluate(policies, datasets, out_dir, options: EvalOptions | None = None, *,
         rgb_latents[src.name] = {d: (e.latents["rgb"], e.episode_index) for d, e in encoded.items()}
         if "vo" in options.metrics:
             metrics["vo"][src.name] = _vo_for_model(encoded, options, skipped, src.name)
-            arch = _architecture_key(model)
+            arch = model.architecture()
             if arch not in untrained_of:
                 row = f"untrained ({src.name})"
                 untrained_of[arch] = row

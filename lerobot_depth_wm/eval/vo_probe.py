@@ -35,7 +35,9 @@ Sanity rows (report.md "VO probe sanity"), all through the same fit:
     32 px, fit on the probe-training episodes only, at most 4000 of their frames); pair feature =
     [p_t, p_{t+k}, p_{t+k} - p_t];
   - untrained   the same policy architecture, randomly initialised (seed `UNTRAINED_SEED`), through the same
-    encode path; one row per distinct architecture (models differing only in training weights share it);
+    encode path; one row per distinct architecture (encoder type, input size, every parameter's name and
+    shape: models differing only in training settings or weights share it; a DINOv2 reference's twin is a
+    randomly initialised DINOv2 of the same size);
   - DINOv2 CLS  a frozen DINOv2 reference probed on its backbone's CLS token (as the seed paper does), next
     to its trained-projector row (the model's own row).
 """
