@@ -172,7 +172,7 @@ def vo_sanity_tables(results: dict) -> str:
             continue
         dims = [n for n in vo_probe.DELTA_POSE_NAMES if any(n in (v.get("mse_per_dim") or {}) for v in rows.values())]
         ood = any(v.get("train_dataset") != d for v in rows.values())
-        head = ["Features", "dim", "CV skill ↑", "Held-out skill ↑", "Planar MSE ↓", "MSE ↓"]
+        head = ["Features", "Feature dim", "CV skill ↑", "Held-out skill ↑", "Planar MSE ↓", "MSE ↓"]
         head += ["Planar MSE, re-centred ↓", "MSE, re-centred ↓"] if ood else []
         head += [f"{n} ↓" for n in dims]
         lines = ["| " + " | ".join(head) + " |", "|---" * len(head) + "|"]
