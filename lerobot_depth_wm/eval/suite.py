@@ -162,17 +162,17 @@ def _vo_raw_pixels(data: dict, options: EvalOptions, skipped: list[str]) -> dict
     def split(d, pca):
         return vo_probe.ProbeSplit(pca.transform(frames[d]), have[d].delta_pose, have[d].episode_index, d, "concat_diff")
 
-    try:
-        if options.probe_train is None:
-            out = {}
-            for d in have:
-                out.update(_vo_rows({d: split(d, pca_on(d))}, options, skipped, "raw pixels"))
-            return out
-        pca = pca_on(options.probe_train)
-        return _vo_rows({d: split(d, pca) for d in have}, options, skipped, "raw pixels")
-    except vo_probe.ProbeError as err:
-        skipped.append(f"VO raw-pixel row: {err}")
-        return {}
+    fit_on = [options.probe_train] if options.probe_train is not None else list(have)
+    out = {}
+    for d in fit_on:
+        try:
+            pca = pca_on(d)
+        except vo_probe.ProbeError as err:
+            skipped.append(f"VO raw-pixel row on {d}: {err}")
+            continue
+        tested = list(have) if options.probe_train is not None else [d]
+        out.update(_vo_rows({t: split(t, pca) for t in tested}, options, skipped, "raw pixels"))
+    return out
 
 
 def evaluate(policies, datasets, out_dir, options: EvalOptions | None = None, *, overwrite: bool = False) -> dict:
