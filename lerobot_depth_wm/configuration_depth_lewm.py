@@ -20,6 +20,7 @@ from lerobot.optim import AdamWConfig, LRSchedulerConfig
 from lerobot.utils.constants import ACTION, OBS_STATE
 
 from lerobot_depth_wm.errors import ConfigError
+from lerobot_depth_wm.model.teacher_view import AUX_TEACHERS
 
 ENCODER_TYPES = ("vit", "dinov2")
 DEPTH_UNITS = ("mm", "m")
@@ -66,7 +67,8 @@ class DepthLewmConfig(PreTrainedConfig):
     `image_size` x `image_size` (float RGB in [0, 1]; images of another size raise a BatchError naming the
     key and both sizes: they are NOT resized; convert the dataset at the configured size or change
     `image_size`), and the `history_size * frameskip` raw actions in between (z-scored by the
-    preprocessor). `depth_key` is read only when `depth_weight > 0`.
+    preprocessor). `depth_key` is read only when `depth_weight > 0` and
+    `aux_teacher='depth'`.
 
     Args (encoder):
         image_size: Square input size in pixels (paper 224). Must be a multiple of `patch_size`.
@@ -105,7 +107,11 @@ class DepthLewmConfig(PreTrainedConfig):
         sigreg_knots: Quadrature knots on [0, sigreg_t_max] (17).
         sigreg_t_max: Upper end of the knot range (3.0).
         sigreg_seed: Base seed of the directions; step k uses seed + k on every rank (distributed SIGReg).
-        depth_weight: Weight of the depth alignment loss 1 - cos(f(rgb), sg[f(depth)]) (0.1; 0 = vanilla).
+        depth_weight: Weight of the teacher alignment loss 1 - cos(f(rgb), sg[f(teacher view)]) (0.1; 0 =
+            vanilla, no teacher).
+        aux_teacher: The teacher view (model/teacher_view.py): "depth" (the paper: the depth map, which the
+            batch must then hold) or "grayscale" (the non-geometric control: the same RGB frame's luma on 3
+            channels, derived in the model, no depth needed). Same encoder, stop-gradient and weight.
         depth_cutoff_m: Depth is clipped to [0, depth_cutoff_m] metres and scaled to [0, 1] (paper: 1 m).
         depth_unit: Unit LeRobot hands depth maps in: "mm" (LeRobot's default `depth_output_unit`) or "m"
             (when training with `--dataset.depth_output_unit=m`).
@@ -166,6 +172,7 @@ class DepthLewmConfig(PreTrainedConfig):
     sigreg_t_max: float = 3.0
     sigreg_seed: int = 0
     depth_weight: float = 0.1
+    aux_teacher: str = "depth"
     depth_cutoff_m: float = 1.0
     depth_unit: str = "mm"
     depth_polarity: str = "near_dark"
@@ -258,6 +265,7 @@ class DepthLewmConfig(PreTrainedConfig):
             )
         for name, allowed in (
             ("encoder_type", ENCODER_TYPES),
+            ("aux_teacher", AUX_TEACHERS),
             ("depth_unit", DEPTH_UNITS),
             ("depth_polarity", DEPTH_POLARITIES),
             ("dtype", DTYPES),
@@ -302,6 +310,11 @@ class DepthLewmConfig(PreTrainedConfig):
     def get_scheduler_preset(self) -> LewmCosineSchedulerConfig:
         return LewmCosineSchedulerConfig(warmup_fraction=self.scheduler_warmup_fraction)
 
+    @property
+    def needs_depth(self) -> bool:
+        """Training reads the depth map only for the depth teacher with a non-zero weight."""
+        return self.depth_weight > 0 and self.aux_teacher == "depth"
+
     # Features ------------------------------------------------------------------------------------------
     @property
     def action_dim(self) -> int:
@@ -329,7 +342,7 @@ class DepthLewmConfig(PreTrainedConfig):
                 f"--policy.image_size={rgb.shape[-1]} (a multiple of patch_size={self.patch_size}); "
                 "frames are not resized."
             )
-        if self.depth_weight > 0:
+        if self.needs_depth:
             depth = inputs.get(self.depth_key)
             if depth is None:
                 raise ConfigError(

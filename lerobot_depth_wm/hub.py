@@ -326,6 +326,8 @@ def build_model_card(
         "actions) trained with the `depth_lewm` LeRobot plugin (lerobot-depth-wm). "
         + (
             f"Depth was used during training only, as a geometric teacher (weight {depth}); inference is RGB-only."
+            if depth and config.get("aux_teacher", "depth") == "depth"
+            else f"Trained with the frame's {config['aux_teacher']} view as a non-geometric teacher (weight {depth})."
             if depth
             else "Trained without depth regularisation (vanilla LeWM)."
         ),

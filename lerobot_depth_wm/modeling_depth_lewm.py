@@ -2,7 +2,9 @@
 
 Training (`forward`): encode all T = N + 1 frames of each clip in one batched call, predict frames 1..N
 from frames 0..N-1 and their action blocks (teacher-forced, causal), and minimise
-    L = MSE(pred, z[:, 1:]) + sigreg_weight * SIGReg(z) + depth_weight * (1 - cos(z, sg[f(depth)])).
+    L = MSE(pred, z[:, 1:]) + sigreg_weight * SIGReg(z) + depth_weight * (1 - cos(z, sg[f(teacher)])),
+with the teacher view the depth map (the paper) or, as a non-geometric control, the frame's grayscale
+(`aux_teacher`, model/teacher_view.py).
 Inference (RGB only): encode / predict / rollout / surprise / action_blocks (docs/architecture.md), and
 `select_action`, which plans toward a goal image with CEM in latent space (receding horizon).
 
@@ -31,6 +33,7 @@ from lerobot_depth_wm.configuration_depth_lewm import DepthLewmConfig
 from lerobot_depth_wm.errors import BatchError, CheckpointError
 from lerobot_depth_wm.losses import SIGReg, depth_alignment_loss, prediction_loss
 from lerobot_depth_wm.model.replinear import is_branch_key
+from lerobot_depth_wm.model.teacher_view import grayscale_view
 from lerobot_depth_wm.model.world_model import LeWorldModel
 from lerobot_depth_wm.planning import cem_plan
 
@@ -153,24 +156,12 @@ class DepthLewmPolicy(PreTrainedPolicy):
         terms = {"pred_loss": pred_loss, "sigreg_loss": sigreg_loss}
 
         if cfg.depth_weight > 0:
-            depth = self._require(
-                batch,
-                cfg.depth_key,
-                f"depth_weight={cfg.depth_weight} needs the depth map; pass --policy.depth_key=<key> or "
-                "--policy.depth_weight=0 (vanilla LeWM).",
-            )
-            if depth.ndim == 5 and depth.shape[2] == 1:
-                raise BatchError(
-                    f"`{cfg.depth_key}` is still a 1-channel depth map {tuple(depth.shape)}: run the batch through "
-                    "the policy's preprocessor (its depth-to-grayscale step) before forward."
-                )
-            self.model.check_images(depth, cfg.depth_key)
-            depth_valid = frame_valid & ~batch.get(f"{cfg.depth_key}_is_pad", no_pad).bool()
+            teacher, teacher_valid = self._teacher_view(batch, rgb, frame_valid)  # (B, T, 3, H, W), (B, T)
             with torch.no_grad():  # teacher branch: stop-gradient, BatchNorm running stats untouched
-                z_depth = self.model.encode(depth, update_stats=False, mask=depth_valid)
-            depth_loss = depth_alignment_loss(z, z_depth, depth_valid)
-            loss = loss + cfg.depth_weight * depth_loss
-            terms["depth_loss"] = depth_loss
+                z_teacher = self.model.encode(teacher, update_stats=False, mask=teacher_valid)
+            teacher_loss = depth_alignment_loss(z, z_teacher, teacher_valid)
+            loss = loss + cfg.depth_weight * teacher_loss
+            terms[f"{cfg.aux_teacher}_loss"] = teacher_loss
 
         with torch.no_grad():  # collapse monitor on the real frames
             flat = torch.nan_to_num(z.detach().float()[frame_valid])  # (n, D); NaN is reported below
@@ -185,6 +176,26 @@ class DepthLewmPolicy(PreTrainedPolicy):
             self.train_step += 1
         logs = dict(zip(terms, values, strict=True))
         return loss, logs
+
+    def _teacher_view(self, batch: dict[str, Tensor], rgb: Tensor, frame_valid: Tensor) -> tuple[Tensor, Tensor]:
+        """The teacher's images (model/teacher_view.py) and the frames where they are real."""
+        cfg = self.config
+        if cfg.aux_teacher == "grayscale":
+            return grayscale_view(rgb), frame_valid
+        depth = self._require(
+            batch,
+            cfg.depth_key,
+            f"depth_weight={cfg.depth_weight} needs the depth map; pass --policy.depth_key=<key> or "
+            "--policy.depth_weight=0 (vanilla LeWM).",
+        )
+        if depth.ndim == 5 and depth.shape[2] == 1:
+            raise BatchError(
+                f"`{cfg.depth_key}` is still a 1-channel depth map {tuple(depth.shape)}: run the batch through "
+                "the policy's preprocessor (its depth-to-grayscale step) before forward."
+            )
+        self.model.check_images(depth, cfg.depth_key)
+        no_pad = torch.zeros_like(frame_valid)
+        return depth, frame_valid & ~batch.get(f"{cfg.depth_key}_is_pad", no_pad).bool()
 
     @staticmethod
     def _non_finite_message(batch: dict, step: int, inputs: dict[str, Tensor], loss_finite: bool) -> str:

@@ -101,6 +101,7 @@ def test_delta_indices_follow_history_and_frameskip():
         ({"encoder_type": "dinov2"}, "dinov2_path"),
         ({"cem_elites": 400}, "cem_elites=400"),
         ({"depth_unit": "cm"}, "depth_unit='cm'"),
+        ({"aux_teacher": "blur"}, r"aux_teacher='blur'.*\('depth', 'grayscale'\)"),
         ({"depth_weight": -1.0}, "depth_weight=-1.0"),
         ({"replinear_rank": -2}, "replinear_rank=-2"),
         ({"history_size": 0}, "history_size=0"),
@@ -124,7 +125,9 @@ def test_validate_features_names_the_problem_and_fix():
     cfg = DepthLewmConfig(device="cpu", image_size=32, patch_size=8, input_features=inputs, output_features=outputs)
     with pytest.raises(ConfigError, match=r"observation.images.depth.*--policy.depth_weight=0"):
         cfg.validate_features()
-    cfg.depth_weight = 0.0
+    cfg.aux_teacher = "grayscale"
+    cfg.validate_features()  # the grayscale control derives its teacher view from RGB
+    cfg.aux_teacher, cfg.depth_weight = "depth", 0.0
     cfg.validate_features()  # the vanilla baseline needs no depth
     inputs, outputs = _features(size=48)
     cfg = DepthLewmConfig(device="cpu", image_size=32, patch_size=8, input_features=inputs, output_features=outputs)

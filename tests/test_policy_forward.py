@@ -202,3 +202,22 @@ def test_effective_rank_monitor_tells_isotropic_from_collapsed():
     iso = effective_rank(torch.randn(512, 16)).item()
     collapsed = effective_rank(torch.randn(512, 1) * torch.randn(1, 16) + 1e-4 * torch.randn(512, 16)).item()
     assert iso > 14 and collapsed < 1.5
+
+
+def test_grayscale_teacher_trains_without_depth_and_is_the_frames_luma(tiny_rgb, policy_kit):
+    from lerobot_depth_wm.model.teacher_view import grayscale_view
+
+    kit = policy_kit(tiny_rgb, depth_weight=0.1, aux_teacher="grayscale", sigreg_weight=0.0)
+    policy = kit.policy.train()
+    batch = kit.batch()
+    assert DEPTH not in batch
+    rgb = batch[RGB].clone().requires_grad_()
+    loss, logs = policy.forward({**batch, RGB: rgb})
+    assert set(logs) == {"pred_loss", "sigreg_loss", "grayscale_loss", "latent_std", "effective_rank"}
+    assert logs["grayscale_loss"] > 0
+    assert loss.item() == pytest.approx(logs["pred_loss"] + 0.1 * logs["grayscale_loss"], rel=1e-5)
+    loss.backward()
+    assert rgb.grad.abs().sum() > 0  # the student (RGB) path trains; the teacher view is detached
+    view = grayscale_view(torch.tensor([1.0, 0.0, 0.5]).view(3, 1, 1))
+    torch.testing.assert_close(view.flatten(), torch.full((3,), 0.299 + 0.5 * 0.114))
+    assert not grayscale_view(rgb).requires_grad

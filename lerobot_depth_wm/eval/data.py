@@ -257,7 +257,7 @@ class EvalModel:
     def describe(self) -> dict:
         cfg = self.policy.config
         fields = ("encoder_type", "dinov2_path", "history_size", "frameskip", "image_size", "embed_dim", "depth_weight",
-                  "replinear_rank")
+                  "aux_teacher", "replinear_rank")
         return {
             **self.source.describe(),
             "path": str(self.path),
