@@ -101,7 +101,7 @@ def test_delta_indices_follow_history_and_frameskip():
         ({"encoder_type": "dinov2"}, "dinov2_path"),
         ({"cem_elites": 400}, "cem_elites=400"),
         ({"depth_unit": "cm"}, "depth_unit='cm'"),
-        ({"aux_teacher": "blur"}, r"aux_teacher='blur'.*\('depth', 'grayscale'\)"),
+        ({"aux_teacher": "blur"}, r"\('depth', 'grayscale'\). Got aux_teacher='blur'"),
         ({"depth_weight": -1.0}, "depth_weight=-1.0"),
         ({"replinear_rank": -2}, "replinear_rank=-2"),
         ({"history_size": 0}, "history_size=0"),
