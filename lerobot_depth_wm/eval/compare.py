@@ -3,10 +3,17 @@
 Steps, each skipped when its output already exists (re-running a finished comparison only re-evaluates):
   1. convert: datasets with a `convert:` block and no folder yet are converted (`dataset_conversion.convert`);
   2. train: one `lerobot-train` subprocess per variant (vanilla, depth-regularized, DINOv2 reference,
-     ablations), all with the same base config and training arguments plus the variant's own arguments;
+     ablations) and seed, all with the same base config and training arguments plus the variant's own
+     arguments (and `--seed=<k>`);
   3. export: each variant's last checkpoint is merged (`lerobot_depth_wm.export.merge_policy`: RepLinear
      branches folded into the base weights) and written with its processors to `<output_dir>/export/<variant>`;
   4. evaluate: `eval.suite.evaluate` on the in-domain validation and out-of-domain datasets.
+  5. with `seeds:`, aggregate (`eval.seeds`): across-seed means, t-intervals, paired differences against the
+     baseline and the paper's-direction column, in `<output_dir>/report.md` and `<output_dir>/results.json`.
+
+Without `seeds:` a run trains each variant once (the base config's seed) into `train/<variant>`, `export/
+<variant>` and `eval/`. With `seeds: [0, 1, 2]` every seed k has its own `train/seed<k>/<variant>`,
+`export/seed<k>/<variant>` and `eval/seed<k>/` (a full per-seed report), and the aggregate sits at the root.
 
 Config (YAML; relative paths are relative to the working directory):
     output_dir: outputs/compare_cpu
@@ -19,6 +26,12 @@ Config (YAML; relative paths are relative to the working directory):
       vanilla: {args: [--policy.depth_weight=0.0, --policy.replinear_rank=0]}
       depth_reg: {args: []}
     evaluate: {datasets: [field_val, offroad], options: {metrics: [...], rollout: {horizons: [10, 20]}}}
+    seeds: [0, 1, 2]                # optional: train + evaluate every variant once per seed, then aggregate
+    paper_table:                    # optional: which datasets play the paper's Table 1 domains (eval/paper.py)
+      in_domain: [field_val]        # the paper's Aigen-val rows
+      out_of_domain: [offroad]      # the paper's TartanGround rows, repeated per dataset
+      baseline: vanilla             # paired differences are taken against it (default vanilla)
+      model: depth_reg              # the paper's model (default depth_reg)
 """
 
 from __future__ import annotations
@@ -34,6 +47,7 @@ from pathlib import Path
 import yaml
 
 from lerobot_depth_wm.errors import ConfigError, DepthWMError
+from lerobot_depth_wm.eval import seeds as seeds_mod
 from lerobot_depth_wm.eval.suite import evaluate, options_from_dict
 
 class CompareError(DepthWMError):
@@ -72,7 +86,36 @@ def validate_config(config: dict, where: str = "compare config") -> dict:
             raise ConfigError(f"{where}: evaluate.datasets entry {name!r} is not one of datasets {sorted(datasets)}.")
     if len(config["evaluate"].get("datasets", [])) < 1:
         raise ConfigError(f"{where}: evaluate.datasets must name at least one dataset.")
+    if "seeds" in config:
+        seeds = config["seeds"]
+        if (not isinstance(seeds, list) or not seeds or not all(isinstance(x, int) and not isinstance(x, bool) for x in seeds)
+                or len(set(seeds)) != len(seeds)):
+            raise ConfigError(f"{where}: `seeds` must be a non-empty list of distinct integers (e.g. [0, 1, 2]); got {seeds!r}.")
+    table = config.get("paper_table")
+    if table is not None:
+        unknown = sorted(set(table) - set(PAPER_TABLE_KEYS))
+        if unknown:
+            raise ConfigError(f"{where}: paper_table has unknown key(s) {unknown}; known: {list(PAPER_TABLE_KEYS)}.")
+        for key in ("in_domain", "out_of_domain"):
+            for name in table.get(key, []):
+                if name not in config["evaluate"]["datasets"]:
+                    raise ConfigError(f"{where}: paper_table.{key} entry {name!r} is not one of evaluate.datasets "
+                                      f"{config['evaluate']['datasets']}.")
+        for key, default in (("baseline", "vanilla"), ("model", "depth_reg")):
+            if table.get(key, default) not in config["variants"]:
+                raise ConfigError(f"{where}: paper_table.{key} {table.get(key, default)!r} is not one of the variants "
+                                  f"{sorted(config['variants'])}.")
     return config
+
+
+PAPER_TABLE_KEYS = ("in_domain", "out_of_domain", "baseline", "model")
+
+
+def seed_runs(config: dict) -> list[tuple[int | None, str]]:
+    """(seed, sub-folder) of every training run of a variant: [(None, "")] without `seeds:`."""
+    if "seeds" not in config:
+        return [(None, "")]
+    return [(s, f"seed{s}") for s in config["seeds"]]
 
 
 def _dataset_source(spec: dict) -> str:
@@ -100,8 +143,8 @@ def convert_datasets(config: dict, log=print) -> None:
         convert(source, input_path, spec.get("repo_id", f"local/{name}"), spec["root"], **conv)
 
 
-def lerobot_train_command(config: dict, variant: str, output_dir: Path) -> list[str]:
-    """The `lerobot-train` argv of one variant (base config + shared args + the variant's args)."""
+def lerobot_train_command(config: dict, variant: str, output_dir: Path, seed: int | None = None) -> list[str]:
+    """The `lerobot-train` argv of one variant (base config + shared args + the variant's args [+ --seed])."""
     train = config["train"]
     spec = config["datasets"][train["dataset"]]
     exe = Path(sys.executable).with_name("lerobot-train")
@@ -121,20 +164,27 @@ def lerobot_train_command(config: dict, variant: str, output_dir: Path) -> list[
     cmd += [str(a) for a in (config["variants"][variant] or {}).get("args", [])]
     dinov2 = (config["variants"][variant] or {}).get("dinov2_random")
     if dinov2 is not None:
-        cmd.append(f"--policy.dinov2_path={_random_dinov2_path(config, variant)}")
+        cmd.append(f"--policy.dinov2_path={_random_dinov2_path(config, variant, seed)}")
+    if seed is not None:
+        cmd.append(f"--seed={seed}")
     return cmd
 
 
-def _random_dinov2_path(config: dict, variant: str) -> Path:
-    return Path(config["output_dir"]).absolute() / "dinov2_random" / variant
+def _random_dinov2_path(config: dict, variant: str, seed: int | None = None) -> Path:
+    return Path(config["output_dir"]).absolute() / "dinov2_random" / (f"seed{seed}" if seed is not None else "") / variant
 
 
-def _write_random_dinov2(path: Path, settings: dict) -> None:
-    """A randomly initialised DINOv2 (CPU smoke runs without the pretrained weights); same code path."""
+def _write_random_dinov2(path: Path, settings: dict, seed: int | None) -> None:
+    """A randomly initialised DINOv2 (CPU smoke runs without the pretrained weights); same code path.
+
+    Its random weights come from the run's seed (0 without `seeds:`), so each seed has its own stand-in.
+    """
     if (path / "config.json").is_file():
         return
+    import torch
     from transformers import Dinov2Config, Dinov2Model
 
+    torch.manual_seed(0 if seed is None else seed)
     Dinov2Model(Dinov2Config(**settings)).save_pretrained(path)
 
 
@@ -143,12 +193,17 @@ def last_checkpoint(train_dir: Path) -> Path | None:
     return folder if (folder / "model.safetensors").is_file() else None
 
 
-def train_variant(config: dict, variant: str, log=print, dry_run: bool = False) -> Path:
-    """Run lerobot-train for `variant` unless its last checkpoint exists; returns the pretrained folder."""
-    train_dir = Path(config["output_dir"]).absolute() / "train" / variant
+def train_dir_of(config: dict, variant: str, seed: int | None = None) -> Path:
+    return Path(config["output_dir"]).absolute() / "train" / (f"seed{seed}" if seed is not None else "") / variant
+
+
+def train_variant(config: dict, variant: str, log=print, dry_run: bool = False, seed: int | None = None) -> Path:
+    """Run lerobot-train for `variant` (at `seed`) unless its last checkpoint exists; returns the pretrained folder."""
+    train_dir = train_dir_of(config, variant, seed)
+    name = variant if seed is None else f"{variant} seed {seed}"
     done = last_checkpoint(train_dir)
     if done is not None:
-        log(f"[compare] {variant}: reusing {done}")
+        log(f"[compare] {name}: reusing {done}")
         return done
     if train_dir.exists():
         raise CompareError(
@@ -158,19 +213,19 @@ def train_variant(config: dict, variant: str, log=print, dry_run: bool = False) 
         )
     settings = (config["variants"][variant] or {}).get("dinov2_random")
     if settings is not None and not dry_run:
-        _write_random_dinov2(_random_dinov2_path(config, variant), settings)
-    cmd = lerobot_train_command(config, variant, train_dir)
-    log(f"[compare] training {variant}: {shlex.join(cmd)}")
+        _write_random_dinov2(_random_dinov2_path(config, variant, seed), settings, seed)
+    cmd = lerobot_train_command(config, variant, train_dir, seed)
+    log(f"[compare] training {name}: {shlex.join(cmd)}")
     if dry_run:
         return train_dir / "checkpoints" / "last" / "pretrained_model"
     train_dir.parent.mkdir(parents=True, exist_ok=True)
     log_file = train_dir.parent / f"{variant}.log"
-    returncode, tail = _run_streaming(cmd, log_file, prefix=f"[{variant}] ")
+    returncode, tail = _run_streaming(cmd, log_file, prefix=f"[{name}] ")
     if returncode != 0:
-        raise CompareError(f"lerobot-train for variant {variant!r} failed (exit {returncode}); full log {log_file}:\n{tail}")
+        raise CompareError(f"lerobot-train for variant {name!r} failed (exit {returncode}); full log {log_file}:\n{tail}")
     done = last_checkpoint(train_dir)
     if done is None:
-        raise CompareError(f"lerobot-train for {variant!r} finished but wrote no checkpoint under {train_dir}; set save_freq.")
+        raise CompareError(f"lerobot-train for {name!r} finished but wrote no checkpoint under {train_dir}; set save_freq.")
     return done
 
 
@@ -211,14 +266,17 @@ def run_comparison(
     log=print,
     timings: dict[str, float] | None = None,
 ) -> dict | None:
-    """Convert, train, export and evaluate every variant of a compare config; returns the eval results.
+    """Convert, train, export and evaluate every variant (per seed) of a compare config.
 
     Args:
         config: a parsed config mapping or the path of a YAML file (configs/compare/*.yaml).
-        overwrite: replace `<output_dir>/eval/results.json` from an earlier run.
+        overwrite: replace `eval/results.json` files from an earlier run.
         dry_run: print the lerobot-train commands and stop (nothing is written).
         timings: when given, filled with the wall time of each stage in seconds, in order; a stage whose
             output an earlier run left is labelled "(reused from an earlier run)".
+    Returns:
+        without `seeds:`, the evaluation results (eval/results.json); with `seeds:`, the across-seed
+        aggregate (results.json at the output root, `eval.seeds.aggregate`).
     """
     config = load_config(config) if isinstance(config, (str, Path)) else validate_config(config)
     out = Path(config["output_dir"]).absolute()
@@ -233,27 +291,51 @@ def run_comparison(
     if not dry_run:
         converted = all(Path(spec["root"]).exists() for spec in config["datasets"].values() if spec.get("root"))
         stage("render + convert datasets", converted, lambda: convert_datasets(config, log))
-    checkpoints = {
-        v: stage(f"train {v} (lerobot-train)", last_checkpoint(out / "train" / v) is not None,
-                 lambda v=v: train_variant(config, v, log, dry_run))
-        for v in config["variants"]
-    }
-    if dry_run:
-        return None
-    exports = stage("export merged", False,
-                    lambda: {v: export_variant(c, out / "export" / v, log) for v, c in checkpoints.items()})
-    return stage("evaluate", False, lambda: evaluate_exports(config, exports, log, overwrite=overwrite))
+    per_seed: dict[int, dict] = {}
+    results = None
+    for seed, sub in seed_runs(config):
+        label = "" if seed is None else f" seed {seed}"
+        checkpoints = {
+            v: stage(f"train {v}{label} (lerobot-train)", last_checkpoint(train_dir_of(config, v, seed)) is not None,
+                     lambda v=v: train_variant(config, v, log, dry_run, seed))
+            for v in config["variants"]
+        }
+        if dry_run:
+            continue
+        exports = stage(f"export merged{label}", False,
+                        lambda: {v: export_variant(c, out / "export" / sub / v, log) for v, c in checkpoints.items()})
+        results = stage(f"evaluate{label}", False,
+                        lambda: evaluate_exports(config, exports, log, overwrite=overwrite, eval_dir=out / "eval" / sub))
+        if seed is not None:
+            per_seed[seed] = results
+    if dry_run or not per_seed:
+        return results
+    return stage("aggregate seeds", False, lambda: aggregate_seeds(config, per_seed, log))
 
 
-def evaluate_exports(config: dict, exports: dict[str, Path], log=print, *, overwrite: bool = True) -> dict:
-    """Evaluate the exported variants on the config's `evaluate.datasets`; writes `<output_dir>/eval/`."""
+def aggregate_seeds(config: dict, per_seed: dict[int, dict], log=print) -> dict:
+    """The across-seed report (`eval.seeds`) at the output root: report.md + results.json."""
+    table = config.get("paper_table") or {}
     out = Path(config["output_dir"]).absolute()
+    agg = seeds_mod.write_aggregate(
+        out, per_seed, baseline=table.get("baseline", "vanilla"), paper_model=table.get("model", "depth_reg"),
+        domains={"in": list(table.get("in_domain", [])), "out": list(table.get("out_of_domain", []))},
+    )
+    log(f"[compare] wrote {out / 'report.md'} (across seeds {sorted(per_seed)})")
+    return agg
+
+
+def evaluate_exports(config: dict, exports: dict[str, Path], log=print, *, overwrite: bool = True,
+                     eval_dir: Path | None = None) -> dict:
+    """Evaluate the exported variants on the config's `evaluate.datasets`; writes `eval_dir` (`<output_dir>/eval/`)."""
+    out = Path(config["output_dir"]).absolute()
+    eval_dir = eval_dir or out / "eval"
     ev = config["evaluate"]
     datasets = {name: _dataset_source(config["datasets"][name]) for name in ev["datasets"]}
     options = options_from_dict(ev.get("options", {}))
     log(f"[compare] evaluating {list(exports)} on {list(datasets)}")
-    results = evaluate({v: str(p) for v, p in exports.items()}, datasets, out / "eval", options, overwrite=overwrite)
-    log(f"[compare] wrote {out / 'eval' / 'report.md'}")
+    results = evaluate({v: str(p) for v, p in exports.items()}, datasets, eval_dir, options, overwrite=overwrite)
+    log(f"[compare] wrote {eval_dir / 'report.md'}")
     return results
 
 
@@ -262,7 +344,13 @@ def configure_compare_parser(parser: argparse.ArgumentParser) -> None:
     parser.description = (
         "Train the variants of a comparison (vanilla LeWM, depth-regularized, DINOv2 reference, ablations) with "
         "lerobot-train, export them merged, and evaluate them in-domain and out-of-domain: one command from "
-        "logs to the paper's Table 1. Finished steps are reused when re-run."
+        "logs to the paper's Table 1. Finished steps are reused when re-run. With `seeds: [0, 1, 2]` in the "
+        "config every variant is trained and evaluated once per seed (lerobot-train --seed; train/, export/ "
+        "and eval/ get a seed<k>/ level each) and report.md + results.json at the output root give, per "
+        "variant, the across-seed mean with a Student-t interval over seeds, the paired (by seed) difference "
+        "to the baseline with its interval, and for each row of the paper's Table 1 whether the paper's "
+        "direction is reproduced (yes: the interval excludes 0 on the paper's side; no: on the other side; "
+        "else inconclusive). `paper_table:` maps the paper's in-domain / out-of-domain rows to datasets."
     )
     parser.add_argument("--config", required=True, help="compare config YAML (see configs/compare/).")
     parser.add_argument("--dry-run", action="store_true", help="print the lerobot-train commands and exit.")
