@@ -21,7 +21,7 @@ def _tiny_config(tmp_path, field, offroad) -> dict:
             "field": {"root": str(field), "repo_id": "local/field"},
             "offroad": {"root": str(offroad), "repo_id": "local/offroad"},
         },
-        "train": {"dataset": "field", "config_path": str(base), "args": ["--steps=2", "--save_freq=2", "--batch_size=4"]},
+        "train": {"dataset": "field", "config_path": str(base), "args": ["--steps=2", "--save_freq=2", "--batch_size=4", "--log_freq=1"]},
         "variants": {
             "vanilla": {"args": ["--policy.depth_weight=0.0", "--policy.replinear_rank=0"]},
             "depth_reg": {"args": []},
@@ -33,6 +33,21 @@ def _tiny_config(tmp_path, field, offroad) -> dict:
     }
 
 
+# Every variant of the study (configs/compare/study_cpu.yaml), at test sizes.
+ALL_VARIANTS = {
+    "vanilla": {"args": ["--policy.depth_weight=0.0", "--policy.replinear_rank=0"]},
+    "depth_reg": {"args": []},
+    "capacity_only": {"args": ["--policy.depth_weight=0.0"]},
+    "depth_only": {"args": ["--policy.replinear_rank=0"]},
+    "grayscale_teacher": {"args": ["--policy.aux_teacher=grayscale"]},
+    "dinov2_random": {
+        "args": ["--policy.encoder_type=dinov2", "--policy.depth_weight=0.0", "--policy.replinear_rank=0"],
+        "dinov2_random": {"hidden_size": 24, "num_hidden_layers": 1, "num_attention_heads": 2,
+                          "intermediate_size": 48, "patch_size": 8, "image_size": 32},
+    },
+}
+
+
 def test_shipped_compare_configs_are_valid():
     for path in sorted((REPO_ROOT / "configs" / "compare").glob("*.yaml")):
         config = compare.load_config(path)
@@ -42,6 +57,28 @@ def test_shipped_compare_configs_are_valid():
             cmd = compare.lerobot_train_command(config, variant, REPO_ROOT / "outputs" / "x")
             assert "--policy.push_to_hub=false" in cmd and any(a.startswith("--config_path=") for a in cmd)
             assert (REPO_ROOT / config["train"]["config_path"]).is_file()
+    study = compare.load_config(REPO_ROOT / "configs" / "compare" / "study_cpu.yaml")
+    assert set(study["variants"]) == set(ALL_VARIANTS) and study["seeds"] == [0, 1, 2]
+    assert {"field_val", "field_dusk", "offroad"} <= set(study["evaluate"]["datasets"])
+    for name, spec in ALL_VARIANTS.items():  # the test's variants are the study's, argument for argument
+        assert study["variants"][name]["args"] == spec["args"], name
+
+
+def test_seeds_give_each_run_its_own_seed_and_folder(tmp_path, capsys):
+    config = dict(_tiny_config(tmp_path, tmp_path / "f", tmp_path / "o"), seeds=[0, 7])
+    assert compare.seed_runs(config) == [(0, "seed0"), (7, "seed7")]
+    cmd = compare.lerobot_train_command(config, "depth_reg", compare.train_dir_of(config, "depth_reg", 7), seed=7)
+    assert cmd[-1] == "--seed=7" and f"--output_dir={tmp_path / 'cmp' / 'train' / 'seed7' / 'depth_reg'}" in cmd
+    assert compare.run_comparison(config, dry_run=True, log=print) is None
+    out = capsys.readouterr().out
+    assert out.count("--seed=0") == 2 and out.count("--seed=7") == 2 and not (tmp_path / "cmp").exists()
+    for bad in ([], [0, 0], "0,1", [0.5]):
+        with pytest.raises(ConfigError, match="`seeds` must be a non-empty list of distinct integers"):
+            compare.validate_config(dict(config, seeds=bad))
+    with pytest.raises(ConfigError, match=r"paper_table.out_of_domain entry 'mars' is not one of evaluate.datasets"):
+        compare.validate_config(dict(config, paper_table={"out_of_domain": ["mars"]}))
+    with pytest.raises(ConfigError, match=r"paper_table.model 'depth_only' is not one of the variants"):
+        compare.validate_config(dict(config, paper_table={"model": "depth_only"}))
 
 
 def test_compare_config_errors_name_the_field(tmp_path):
@@ -69,8 +106,8 @@ def test_variant_commands_differ_only_by_the_variant_arguments(tmp_path):
 
 
 @pytest.mark.slow
-def test_compare_converts_trains_exports_merged_and_evaluates(tmp_path):
-    """The whole chain on the converter's synthetic domains: train on field, evaluate on field_val + offroad."""
+def test_compare_trains_every_variant_per_seed_exports_merged_evaluates_and_aggregates(tmp_path):
+    """The whole chain on the converter's synthetic domains, every variant of the study, through the seed layout."""
     data = tmp_path / "data"
     config = _tiny_config(tmp_path, data / "field", data / "offroad")
     conv = {"source": "synthetic", "image_size": 32, "workers": 1, "progress": False}
@@ -79,19 +116,39 @@ def test_compare_converts_trains_exports_merged_and_evaluates(tmp_path):
     config["datasets"]["offroad"]["convert"] = {
         **conv, "synthetic": {"domain": "offroad", "n_episodes": 3, "n_frames": 24, "image_size": 32, "seed": 1}}
     config["datasets"]["field_val"] = {"root": str(data / "field_val"), "repo_id": "local/field_val"}
+    config["variants"] = ALL_VARIANTS
+    config["seeds"] = [3]
+    config["paper_table"] = {"in_domain": ["field_val"], "out_of_domain": ["offroad"]}
     config["evaluate"]["datasets"] = ["field_val", "offroad"]
     config["evaluate"]["options"]["probe_train"] = "field_val"
-    results = compare.run_comparison(config)
+    agg = compare.run_comparison(config)
+    out = tmp_path / "cmp"
+    results = json.loads((out / "eval" / "seed3" / "results.json").read_text())
     assert set(results["datasets"]) == {"field_val", "offroad"}
     assert results["datasets"]["field_val"]["n_episodes"] == 2
-    out = tmp_path / "cmp"
-    for variant in ("vanilla", "depth_reg"):
-        exported = json.loads((out / "export" / variant / "config.json").read_text())
+    assert set(results["models"]) == set(ALL_VARIANTS)
+    for variant in ALL_VARIANTS:
+        exported = json.loads((out / "export" / "seed3" / variant / "config.json").read_text())
         assert exported["replinear_rank"] == 0  # merged: the deployable vanilla architecture
-        assert (out / "export" / variant / "policy_preprocessor.json").is_file()
-    assert set(results["models"]) == {"vanilla", "depth_reg"}
-    assert results["models"]["depth_reg"]["config"]["depth_weight"] == pytest.approx(0.1)
-    assert (out / "eval" / "report.md").is_file() and (out / "eval" / "rollout.png").is_file()
+        assert (out / "export" / "seed3" / variant / "policy_preprocessor.json").is_file()
+        train_cfg = json.loads((out / "train" / "seed3" / variant / "checkpoints" / "last" / "pretrained_model"
+                                / "train_config.json").read_text())
+        assert train_cfg["seed"] == 3
+        assert results["metrics"]["vo"][variant]["field_val"]["mse"]["value"] >= 0
+    cfg = {v: results["models"][v]["config"] for v in ALL_VARIANTS}
+    assert cfg["depth_reg"]["depth_weight"] == pytest.approx(0.1) and cfg["depth_reg"]["aux_teacher"] == "depth"
+    assert cfg["grayscale_teacher"]["aux_teacher"] == "grayscale" and cfg["capacity_only"]["depth_weight"] == 0
+    assert cfg["dinov2_random"]["encoder_type"] == "dinov2"
+    log = (out / "train" / "seed3" / "grayscale_teacher.log").read_text()
+    assert "grayscale_loss" in log and "depth_loss" not in log
+    # the across-seed report at the root: one seed, so every direction is inconclusive (no interval)
+    assert agg["seeds"] == [3] and set(agg["models"]) == set(ALL_VARIANTS)
+    assert {r["dataset"] for r in agg["paper_table1"]} == {"field_val", "offroad"}
+    assert {v for r in agg["paper_table1"] for v in r["paper_direction_reproduced"].values()} == {"inconclusive"}
+    report = (out / "report.md").read_text()
+    assert "paper's direction reproduced" in report and "grayscale_teacher" in report
+    assert json.loads((out / "results.json").read_text())["baseline"] == "vanilla"
+    assert (out / "eval" / "seed3" / "report.md").is_file() and (out / "eval" / "seed3" / "rollout.png").is_file()
     # a second run reuses the trained checkpoints and exports (no lerobot-train), and re-evaluates
     lines = []
     compare.run_comparison(config, log=lines.append)

@@ -21,15 +21,20 @@ train:
   args: [--steps=24000, --save_freq=4000, --batch_size=128, --num_workers=8, --policy.device=cuda]
 
 variants:
-  vanilla:
+  vanilla:                                    # LeWM baseline: no teacher, no RepLinear branches
     args: [--policy.depth_weight=0.0, --policy.replinear_rank=0]
-  depth_reg: {args: []}
+  depth_reg: {args: []}                       # the paper's model: depth teacher 0.1 + RepLinear rank 16
+  capacity_only:                              # ablation: RepLinear rank 16 only (is it the extra capacity?)
+    args: [--policy.depth_weight=0.0]
+  depth_only:                                 # ablation: depth teacher only, plain predictor linears
+    args: [--policy.replinear_rank=0]
+  grayscale_teacher:                          # control: the same teacher path fed the frame's grayscale
+    args: [--policy.aux_teacher=grayscale]    # (is it geometry, or any extra view?)
   dinov2:                                     # frozen pretrained DINOv2 (CLS) + trained LeWM predictor
     args: [--policy.encoder_type=dinov2, --policy.dinov2_path=facebook/dinov2-small,
            --policy.depth_weight=0.0, --policy.replinear_rank=0]
-  # ablations (uncomment): RepLinear only / depth only
-  # replinear_only: {args: [--policy.depth_weight=0.0]}
-  # depth_only: {args: [--policy.replinear_rank=0]}
+
+seeds: [0, 1, 2]                              # each variant trained once per seed; aggregate at output_dir
 
 evaluate:
   datasets: [val, tartanground]
@@ -39,3 +44,7 @@ evaluate:
     rollout: {horizons: [10, 20], max_windows: 2000}
     surprise: {teleport_min_gap: 30, max_clips: 4000}
     batch_size: 256
+
+paper_table:                                  # which datasets play the paper's Table 1 domains
+  in_domain: [val]
+  out_of_domain: [tartanground]
