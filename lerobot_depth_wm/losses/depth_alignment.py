@@ -1,7 +1,8 @@
 """Depth alignment (seed paper): pull each RGB latent toward the stop-gradient latent of its depth map.
 
 L_depth = 1 - cos(f(x_rgb), sg[f(x_depth)]) with f the SAME encoder + projector; the depth branch is a
-teacher, so only the RGB path receives gradient.
+teacher, so only the RGB path receives gradient. The same loss serves the non-geometric control teacher
+(`aux_teacher="grayscale"`, model/teacher_view.py), whose view replaces the depth map.
 """
 
 from __future__ import annotations
