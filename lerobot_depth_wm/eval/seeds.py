@@ -31,8 +31,8 @@ YES, NO, INCONCLUSIVE = "yes", "no", "inconclusive"
 
 
 # ------------------------------------------------------------------------------------------------ statistics
-def _t_cdf(x: float, df: int, n_steps: int = 4000) -> float:
-    """Student-t CDF for x >= 0 (Simpson's rule on the density from 0 to x; error < 1e-9 for df >= 1)."""
+def _t_cdf(x: float, df: int, n_steps: int = 1000) -> float:
+    """Student-t CDF for x >= 0 (Simpson's rule on the density from 0 to x; quantiles match the tables to 1e-6)."""
     log_c = math.lgamma((df + 1) / 2) - math.lgamma(df / 2) - 0.5 * math.log(df * math.pi)
     pdf = lambda t: math.exp(log_c - (df + 1) / 2 * math.log1p(t * t / df))  # noqa: E731
     if x <= 0:
@@ -54,7 +54,7 @@ def t_quantile(p: float, df: int) -> float:
     lo, hi = 0.0, 1.0
     while _t_cdf(hi, df) < p:
         hi *= 2
-    for _ in range(60):
+    for _ in range(45):
         mid = (lo + hi) / 2
         lo, hi = (mid, hi) if _t_cdf(mid, df) < p else (lo, mid)
     return (lo + hi) / 2
