@@ -17,11 +17,13 @@
 #   costs ~0.55 of batch 16 -> unloaded batch 8: vanilla ~0.40, depth_reg / depth_only / grayscale ~0.48,
 #   capacity_only ~0.42, dinov2_random ~0.35 (no encoder backward); mean ~0.44 s/step.
 #   train: 18 runs (6 variants x 3 seeds) x (15 s start-up + 350 steps x 0.44 s) = 18 x 169 s = 51 min
-#   eval:  per seed 6 models x ~36 s (1,600 frames on 4 datasets, the demo's 22 ms/frame/model) = 3.6 min,
-#          x 3 seeds = 11 min;  render + convert: ~1 min.
-#   => about 60-65 minutes on an otherwise idle machine. On a shared, loaded machine it scales with the load
-#   (~3x at a load average of 7). 350 steps at batch 8 is more optimizer steps than the demo's 300 (at batch
-#   16, so fewer clips: 2,800 vs 4,800); that is what 18 training runs in about an hour allow.
+#   eval:  per seed 6 models x ~36 s (1,600 frames on 4 datasets, the demo's 22 ms/frame/model, with the
+#          two surprise perturbations) + the VO sanity encodings (2 untrained twins, 1 frozen CLS view, ~1
+#          model's worth) = ~4.2 min, x 3 seeds = ~13 min;  render + convert: ~1 min.
+#   => about 65 minutes on an otherwise idle machine (the issue's ceiling is 90). On a shared, loaded machine
+#   it scales with the load (~3x at a load average of 7). 350 steps at batch 8 is more optimizer steps than
+#   the demo's 300 (at batch 16, so fewer clips: 2,800 vs 4,800); that is what 18 training runs in about an
+#   hour allow. For a ~55-minute run use --steps=300 (the demo's step count).
 output_dir: outputs/study_cpu
 
 seeds: [0, 1, 2]                            # each variant trained once per seed (lerobot-train --seed=k)
