@@ -57,8 +57,10 @@ def configure_convert_parser(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--cmd-topic", default=None, help="geometry_msgs/Twist or TwistStamped (optional)")
     g.add_argument("--camera-info-topic", default=None, help="sensor_msgs/CameraInfo for the intrinsics (optional)")
     g = parser.add_argument_group("synthetic")
-    g.add_argument("--domain", choices=("field", "offroad"), default="field",
-                   help="field: crop rows, written as robolog; offroad: rough terrain, written as TartanGround")
+    g.add_argument("--domain", choices=("field", "field_dusk", "offroad"), default="field",
+                   help="field: crop rows, written as robolog; field_dusk: the same rows and motion at dusk "
+                   "(appearance shift), robolog; offroad: rocks, trees and mounds seen lower and flatter by a "
+                   "legged base (geometry shift), written as TartanGround")
     g.add_argument("--episodes", type=int, default=4, help="episodes to render. Default 4")
     g.add_argument("--frames", type=int, default=60, help="frames per episode (10 Hz). Default 60")
     g.add_argument("--render-size", type=int, default=None, help="rendered image side (default --image-size)")
