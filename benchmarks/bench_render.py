@@ -23,7 +23,6 @@ from pathlib import Path
 
 import numpy as np
 
-from dataset_conversion import scene_stats
 from dataset_conversion.sources import robolog, synthetic, tartanground
 from dataset_conversion.sources.base import ReaderOptions
 
@@ -129,7 +128,8 @@ def main() -> None:
               f"(best of {args.repeats})", flush=True)
     if not args.stats:
         return
-    np.set_printoptions(precision=3, suppress=True)
+    from dataset_conversion import scene_stats
+
     for domain in args.domains:
         tmp = Path(tempfile.mkdtemp(prefix="bench_render_stats_"))
         try:

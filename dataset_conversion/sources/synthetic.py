@@ -110,7 +110,7 @@ DUSK_LOOK = Look(
 LOOKS = {"field": FIELD_LOOK, "field_dusk": DUSK_LOOK, "offroad": FIELD_LOOK}
 FIELD_MOTION = Motion(
     speed=(0.3, 1.2), lateral=0.0, yaw_rate=0.48, p_stop=0.15, p_straight=0.25, segment_s=(0.8, 2.0), tau_s=0.25,
-    heading_limit=0.6, heave=0.012, roll=0.04, pitch=0.025, wavelength=(0.6, 1.4),
+    heading_limit=0.6, heave=0.01, roll=0.04, pitch=0.02, wavelength=(0.6, 1.4),
 )
 OFFROAD_MOTION = Motion(
     speed=(0.5, 1.8), lateral=0.5, yaw_rate=0.5, p_stop=0.1, p_straight=0.2, segment_s=(0.6, 1.6), tau_s=0.2,
@@ -232,7 +232,7 @@ ROW_SPACING = 0.76
 PLANT_PITCH = 0.30
 PLANT_RADIUS = 0.12
 PLANT_Z = 0.06  # axis height: plants are 0.18 m tall, half-buried cylinders
-FIELD_CAMERA = _mount(0.35, 0.8, 35.0)
+FIELD_CAMERA = _mount(0.35, 0.78, 35.0)
 ROW_CANDIDATES = 6  # rows tested per ray, in the order the ray crosses them (far grazing rows beyond: ground)
 
 
@@ -332,7 +332,10 @@ def _render_field(cam_pose: np.ndarray, rays: np.ndarray, sun: np.ndarray, look:
     shadow = np.zeros(len(down), dtype=bool)
     ground = ~is_plant
     shadow[ground] = _row_shadow(hit[ground], sun, seed)
-    colour = _sky(d, look)
+    colour = np.empty((P, 3), dtype=F32)
+    sky = np.ones(P, dtype=bool)
+    sky[down] = False
+    colour[sky] = _sky(d[sky], look)
     colour[down] = np.where(is_plant[:, None], plant_col, soil) * _light(look, lambert, shadow)
     return colour.reshape(size, size, 3), t.reshape(size, size)
 
@@ -559,7 +562,9 @@ def _render_offroad(cam_pose, rays, sun, scene: OffroadScene, look: Look, seed, 
         b = (p @ sun)[:, None] - (cs @ sun)[None]  # (L, K) (p - c) . sun
         cc = (p * p).sum(1)[:, None] - 2 * p @ cs.T + ((cs * cs).sum(1) - rs * rs)[None]  # |p - c|^2 - r^2
         shadow[lit] = ((b < 0) & (cc > 0) & (b * b > cc)).any(1)  # the sun ray from p enters the sphere
-    colour = _sky(d, look)
+    colour = np.empty((P, 3), dtype=F32)
+    sky = np.isinf(t)
+    colour[sky] = _sky(d[sky], look)
     colour[g] = palette[material] * tex * _light(look, lambert, shadow)
     return colour.reshape(size, size, 3), t.reshape(size, size)
 
