@@ -20,7 +20,7 @@ def test_shipped_demo_config_is_a_valid_compare_config_in_both_modes():
         validate_config(config)
         assert "quick" not in config
         assert set(config["variants"]) == {"vanilla", "depth_reg"}
-        assert config["evaluate"]["datasets"] == ["field", "field_val", "offroad"]
+        assert config["evaluate"]["datasets"] == ["field", "field_val", "field_dusk", "offroad"]
     # The quick run lives in its own folder: nothing it reuses can come from the full demo, or vice versa.
     assert full["output_dir"] == "outputs/demo" and quick["output_dir"] == "outputs/demo-quick"
     for name, spec in quick["datasets"].items():
@@ -59,6 +59,8 @@ def test_demo_end_to_end_writes_the_report_with_every_metric_and_plot(tmp_path, 
             "field": {"convert": {"image_size": 32, "val_episodes": 1,
                                   "synthetic": {"n_episodes": 3, "n_frames": 24, "image_size": 32}}},
             "offroad": {"convert": {"image_size": 32, "synthetic": {"n_episodes": 2, "n_frames": 24, "image_size": 32}}},
+            "field_dusk": {"convert": {"image_size": 32,
+                                       "synthetic": {"n_episodes": 2, "n_frames": 24, "image_size": 32}}},
         },
         "train": {"args": ["--steps=4", "--save_freq=4", "--batch_size=4", "--log_freq=2",
                            "--policy.image_size=32", "--policy.patch_size=8"]},

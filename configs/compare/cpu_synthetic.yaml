@@ -1,6 +1,7 @@
 # CPU-sized comparison on the built-in synthetic domains (minutes on a laptop; numbers are a smoke test,
-# not the paper's). `field` (robolog layout) is the in-domain stand-in for Aigen, `offroad` (TartanGround
-# layout) the out-of-domain one. Run: depth-wm compare --config configs/compare/cpu_synthetic.yaml
+# not the paper's). `field` (robolog layout) is the in-domain stand-in for Aigen; `field_dusk` shifts its
+# appearance only, `offroad` (TartanGround layout) mostly its geometry (docs/conversion.md).
+# Run: depth-wm compare --config configs/compare/cpu_synthetic.yaml
 output_dir: outputs/compare_cpu
 
 datasets:
@@ -22,6 +23,13 @@ datasets:
       source: synthetic
       image_size: 64
       synthetic: {domain: offroad, n_episodes: 3, n_frames: 80, image_size: 64, seed: 1}
+  field_dusk:                             # appearance shift: field's rows, camera and motion at dusk
+    root: outputs/compare_cpu/data/field_dusk
+    repo_id: local/synthetic_field_dusk
+    convert:
+      source: synthetic
+      image_size: 64
+      synthetic: {domain: field_dusk, n_episodes: 3, n_frames: 80, image_size: 64, seed: 2}
 
 train:
   dataset: field
@@ -38,7 +46,7 @@ variants:
                     patch_size: 8, image_size: 64}
 
 evaluate:
-  datasets: [field_val, offroad]
+  datasets: [field_val, field_dusk, offroad]
   options:
     metrics: [vo, surprise, rollout, geometry]
     probe_train: field_val

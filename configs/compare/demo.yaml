@@ -1,6 +1,7 @@
 # The demo (`depth-wm demo`, the README's first command): vanilla vs depth-regularized LeWM on the built-in
 # synthetic domains, sized to finish within ~15 minutes on 2 CPU cores. `field` (robolog layout) is the
-# in-domain stand-in for the Aigen field robot, `offroad` (TartanGround layout) the out-of-domain one.
+# in-domain stand-in for the Aigen field robot; `field_dusk` shifts its appearance only, `offroad` (TartanGround
+# layout) mostly its geometry (docs/conversion.md).
 # The `quick:` block is merged over the rest by `depth-wm demo --quick` (a ~2-minute smoke run).
 output_dir: outputs/demo
 
@@ -23,6 +24,13 @@ datasets:
       source: synthetic
       image_size: 64
       synthetic: {domain: offroad, n_episodes: 3, n_frames: 100, image_size: 64, seed: 1}
+  field_dusk:                             # appearance shift: field's rows, camera and motion at dusk
+    root: outputs/demo/data/field_dusk
+    repo_id: local/synthetic_field_dusk
+    convert:
+      source: synthetic
+      image_size: 64
+      synthetic: {domain: field_dusk, n_episodes: 3, n_frames: 100, image_size: 64, seed: 2}
 
 train:
   dataset: field
@@ -39,7 +47,7 @@ evaluate:
   # `field` (the training episodes) is evaluated too so that the VO probe is fit on its episodes (80 % of
   # them; the rest are its own held-out rows) and tested on field_val and offroad, which neither the world
   # model nor the probe has seen: the paper's "validation MSE".
-  datasets: [field, field_val, offroad]
+  datasets: [field, field_val, field_dusk, offroad]
   options:
     metrics: [vo, surprise, rollout, geometry]
     probe_train: field
@@ -55,6 +63,9 @@ quick:
     offroad:
       convert:
         synthetic: {domain: offroad, n_episodes: 2, n_frames: 40, image_size: 64, seed: 1}
+    field_dusk:
+      convert:
+        synthetic: {domain: field_dusk, n_episodes: 2, n_frames: 40, image_size: 64, seed: 2}
   train:
     args: [--steps=30, --save_freq=30, --batch_size=8, --log_freq=10, --policy.optimizer_lr=1e-3]
   evaluate:

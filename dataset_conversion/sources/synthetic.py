@@ -7,7 +7,7 @@ cylinders), deterministic by seed. Three domains make two controlled shifts away
 |---|---|---|---|
 | layout written | robolog | robolog | TartanGround |
 | geometry | crop rows (horizontal cylinders along x, 0.76 m apart, hashed plant gaps) on flat soil | identical to `field` (same generator, same seed -> same rows and the same trajectories) | flat ground with mounds (buried spheres), rocks (spheres), trees (trunk cylinders + canopy spheres); no rows |
-| camera | 0.8 m high, 0.35 m ahead of the base, pitched 35 deg down | as `field` | 0.45 m high, 0.2 m ahead, pitched 10 deg down |
+| camera | 0.78 m high, 0.35 m ahead of the base, pitched 35 deg down | as `field` | 0.45 m high, 0.2 m ahead, pitched 10 deg down |
 | motion | wheeled: 0.3-1.2 m/s segments, stops, turns up to 0.48 rad/s, terrain heave/roll/pitch along the path | as `field` | legged: 0.5-1.8 m/s, sideways steps up to 0.5 m/s, turns up to 0.5 rad/s, stronger and shorter-wavelength gait bob, no heading limit |
 | soil / ground | brown, value noise at 6 and 40 /m, furrows along the rows | grey-violet clay, noise at 3 and 25 /m | `field`'s soil (no furrows, there are no rows); mounds in soil colour, rocks grey-brown, bark brown |
 | plants | green, leafy stripes | olive-yellow, finer stripes | canopies in `field`'s plant green |
@@ -21,7 +21,7 @@ and make dz, droll and dpitch independent of dx and dyaw. So most of the varianc
 dimension lies within episodes (see `dataset_conversion/scene_stats.py` and its test).
 
 The camera is a 90 degree pinhole (fx = fy = cx = cy = size / 2); the ground at the bottom edge of the field
-image is 0.55-0.6 m away, so the 0-1 m depth band the model uses is populated. Per-frame work is bounded by
+image is 0.53-0.6 m away, so the 0-1 m depth band the model uses is populated. Per-frame work is bounded by
 culling: an object is ray-tested only on the pixels of its projected bounding box.
 """
 
