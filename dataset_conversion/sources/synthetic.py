@@ -6,12 +6,12 @@ cylinders), deterministic by seed. Three domains make two controlled shifts away
 | | `field` (in-domain) | `field_dusk` (appearance shift) | `offroad` (geometry shift) |
 |---|---|---|---|
 | layout written | robolog | robolog | TartanGround |
-| geometry | crop rows (horizontal cylinders along x, 0.76 m apart, hashed plant gaps) on flat soil | identical to `field` (same generator, same seed -> same rows and the same trajectories) | flat ground with mounds (buried spheres), rocks (spheres), trees (trunk cylinders + canopy spheres); no rows |
+| geometry | crop rows (horizontal cylinders along x, 0.76 m apart, hashed plant gaps) on flat soil; a distant tree line (1-9 deg high, beyond the stereo range) | identical to `field` (same generator, same seed -> same rows and the same trajectories) | flat ground with mounds (buried spheres), rocks (spheres), trees (trunk cylinders + canopy spheres); no rows |
 | camera | 0.78 m high, 0.35 m ahead of the base, pitched 35 deg down | as `field` | 0.45 m high, 0.2 m ahead, pitched 10 deg down |
 | motion | wheeled: 0.3-1.2 m/s segments, stops, turns up to 0.48 rad/s, terrain heave/roll/pitch along the path | as `field` | legged: 0.5-1.8 m/s, sideways steps up to 0.5 m/s, turns up to 0.5 rad/s, stronger and shorter-wavelength gait bob, no heading limit |
 | soil / ground | brown, value noise at 6 and 40 /m, furrows along the rows | grey-violet clay, noise at 3 and 25 /m | `field`'s soil (no furrows, there are no rows); mounds in soil colour, rocks grey-brown, bark brown |
 | plants | green, leafy stripes | olive-yellow, finer stripes | canopies in `field`'s plant green |
-| light and sky | sun 29-63 deg high, ambient 0.35, white light; blue sky | sun 6-14 deg high (long shadows), ambient 0.35, orange light; orange-to-violet sky | as `field` |
+| light and sky | sun 29-63 deg high, ambient 0.35, white light; blue sky, dark green tree line | sun 6-14 deg high (long shadows), ambient 0.35, orange light; orange-to-violet sky, tree line as a dark silhouette | as `field` |
 | depth | metric z-depth; 0 (invalid) beyond 10 m and for ~1 % dropout pixels, 16-bit mm PNG | as `field` | float32 PNG, sky at 1e4 m, no dropout |
 
 Motion: each episode is a chain of segments (0.6-2 s) with a commanded forward speed (or a stop), a yaw rate
@@ -73,6 +73,7 @@ class Look:
     leaf_freq: float  # leafy stripes on the plants (rad/m along x)
     sky_horizon: tuple[float, float, float]
     sky_zenith: tuple[float, float, float]
+    treeline: tuple[float, float, float]  # the field's distant edge (a hedge / tree line on the horizon)
     sun_elevation: tuple[float, float]  # rad, drawn per episode (azimuth uniform)
     ambient: float
     direct: float
@@ -99,12 +100,14 @@ class Motion:
 
 FIELD_LOOK = Look(
     soil=(0.45, 0.33, 0.22), soil_freq=(6.0, 40.0), plant=(0.18, 0.45, 0.12), plant_tone=(0.10, 0.12, 0.02),
-    leaf_freq=90.0, sky_horizon=(0.44, 0.56, 0.74), sky_zenith=(0.55, 0.70, 0.92), sun_elevation=(0.5, 1.1),
+    leaf_freq=90.0, sky_horizon=(0.44, 0.56, 0.74), sky_zenith=(0.55, 0.70, 0.92), treeline=(0.16, 0.26, 0.14),
+    sun_elevation=(0.5, 1.1),
     ambient=0.35, direct=0.75, light=(1.0, 1.0, 1.0),
 )
 DUSK_LOOK = Look(
     soil=(0.42, 0.34, 0.38), soil_freq=(3.0, 25.0), plant=(0.34, 0.36, 0.10), plant_tone=(0.12, 0.06, 0.02),
-    leaf_freq=150.0, sky_horizon=(0.95, 0.55, 0.30), sky_zenith=(0.30, 0.28, 0.50), sun_elevation=(0.10, 0.25),
+    leaf_freq=150.0, sky_horizon=(0.95, 0.55, 0.30), sky_zenith=(0.30, 0.28, 0.50), treeline=(0.12, 0.08, 0.12),
+    sun_elevation=(0.10, 0.25),
     ambient=0.35, direct=1.0, light=(1.0, 0.72, 0.45),
 )
 LOOKS = {"field": FIELD_LOOK, "field_dusk": DUSK_LOOK, "offroad": FIELD_LOOK}
@@ -303,6 +306,26 @@ def _row_shadow(points: np.ndarray, sun: np.ndarray, seed: int) -> np.ndarray:
     return (dist < PLANT_RADIUS) & present
 
 
+TREELINE_DEG = (1.0, 9.0)  # elevation range of the field's distant edge above the horizon
+TREELINE_BUMPS = 5  # broad hills / tree groups around the horizon
+
+
+def _treeline(azimuth: np.ndarray, seed: int) -> np.ndarray:
+    """Elevation (rad) of the field's distant tree line at world azimuths: a few broad bumps, fixed per seed.
+
+    It lies far beyond the stereo range (depth invalid, like the sky) and, being at infinity, moves in the
+    image with the camera's rotation only: a steady cue for yaw (and pitch) that no texture phase hides.
+    """
+    x = (azimuth / (2 * np.pi) % 1.0) * TREELINE_BUMPS
+    k = np.floor(x).astype(np.int64)
+    f = x - k
+    f = f * f * (3 - 2 * f)
+    a, b = _hash01(k % TREELINE_BUMPS, seed + 11), _hash01((k + 1) % TREELINE_BUMPS, seed + 11)
+    h = a * (1 - f) + b * f
+    lo, hi = TREELINE_DEG
+    return np.radians(lo + (hi - lo) * h).astype(F32)
+
+
 def _render_field(cam_pose: np.ndarray, rays: np.ndarray, sun: np.ndarray, look: Look, seed: int, size: int):
     R = quat_to_matrix(cam_pose[3:]).astype(F32)
     o = cam_pose[:3].astype(F32)
@@ -336,6 +359,9 @@ def _render_field(cam_pose: np.ndarray, rays: np.ndarray, sun: np.ndarray, look:
     sky = np.ones(P, dtype=bool)
     sky[down] = False
     colour[sky] = _sky(d[sky], look)
+    ds = d[sky]
+    edge = np.arctan2(ds[:, 2], np.hypot(ds[:, 0], ds[:, 1])) < _treeline(np.arctan2(ds[:, 1], ds[:, 0]), seed)
+    colour[np.flatnonzero(sky)[edge]] = np.array(look.treeline, F32)
     colour[down] = np.where(is_plant[:, None], plant_col, soil) * _light(look, lambert, shadow)
     return colour.reshape(size, size, 3), t.reshape(size, size)
 
@@ -553,7 +579,7 @@ def _render_offroad(cam_pose, rays, sun, scene: OffroadScene, look: Look, seed, 
     # Shadows: one ray per sunlit surface point towards the sun against the nearest visible spheres.
     shadow = np.zeros(len(g), dtype=bool)
     lit = np.flatnonzero(lambert > 0)
-    visible = np.unique(s_obj)
+    visible = np.flatnonzero(np.bincount(s_obj, minlength=len(c)))  # spheres with pixels in view
     if len(lit):
         dist = np.linalg.norm(c[visible] - o, axis=1) - r[visible, 0]
         casters = visible[np.argsort(dist)[:MAX_SHADOW_CASTERS]]
