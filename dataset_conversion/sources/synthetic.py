@@ -340,29 +340,30 @@ def _render_field(cam_pose: np.ndarray, rays: np.ndarray, sun: np.ndarray, look:
     t[down] = np.where(is_plant, t_plant, t_ground)
     hit = o + t[down][:, None] * dd  # (G, 3)
 
-    # Soil: two octaves of value noise + furrows along the rows.
-    soil_n = F32(0.6) * _value_noise(hit[:, 0], hit[:, 1], look.soil_freq[0], seed) + F32(0.4) * _value_noise(
-        hit[:, 0], hit[:, 1], look.soil_freq[1], seed + 7)
-    furrow = F32(0.5) + F32(0.5) * np.cos(hit[:, 1] * F32(2 * np.pi / ROW_SPACING) + F32(np.pi))
+    pl, gr = np.flatnonzero(is_plant), np.flatnonzero(~is_plant)
+    hp, hg = hit[pl], hit[gr]
+    # Soil: two octaves of value noise + furrows along the rows; lit by the sun unless a plant shadows it.
+    soil_n = F32(0.6) * _value_noise(hg[:, 0], hg[:, 1], look.soil_freq[0], seed) + F32(0.4) * _value_noise(
+        hg[:, 0], hg[:, 1], look.soil_freq[1], seed + 7)
+    furrow = F32(0.5) + F32(0.5) * np.cos(hg[:, 1] * F32(2 * np.pi / ROW_SPACING) + F32(np.pi))
     soil = np.array(look.soil, F32) * ((F32(0.7) + F32(0.5) * soil_n) * (F32(0.85) + F32(0.15) * furrow))[:, None]
+    soil_light = _light(look, np.full(len(gr), max(float(sun[2]), 0.0), F32), _row_shadow(hg, sun, seed))
     # Plants: per-plant colour, leafy stripes, cylinder normals.
-    tone = _hash01(row, plant, seed + 3)[:, None]
-    leaf = F32(0.8) + F32(0.2) * np.sin(hit[:, 0] * F32(look.leaf_freq) + hit[:, 2] * F32(60.0))[:, None]
+    tone = _hash01(row[pl], plant[pl], seed + 3)[:, None]
+    leaf = F32(0.8) + F32(0.2) * np.sin(hp[:, 0] * F32(look.leaf_freq) + hp[:, 2] * F32(60.0))[:, None]
     plant_col = (np.array(look.plant, F32) + tone * np.array(look.plant_tone, F32)) * leaf
-    ny = (hit[:, 1] - row * F32(ROW_SPACING)) / F32(PLANT_RADIUS)
-    nz = (hit[:, 2] - F32(PLANT_Z)) / F32(PLANT_RADIUS)
-    lambert = np.clip(np.where(is_plant, ny * sun[1] + nz * sun[2], sun[2]), 0, 1)
-    shadow = np.zeros(len(down), dtype=bool)
-    ground = ~is_plant
-    shadow[ground] = _row_shadow(hit[ground], sun, seed)
+    ny = (hp[:, 1] - row[pl] * F32(ROW_SPACING)) / F32(PLANT_RADIUS)
+    nz = (hp[:, 2] - F32(PLANT_Z)) / F32(PLANT_RADIUS)
+    plant_light = _light(look, np.clip(ny * sun[1] + nz * sun[2], 0, 1), np.zeros(len(pl), bool))
     colour = np.empty((P, 3), dtype=F32)
     sky = np.ones(P, dtype=bool)
     sky[down] = False
-    colour[sky] = _sky(d[sky], look)
     ds = d[sky]
+    colour[sky] = _sky(ds, look)
     edge = np.arctan2(ds[:, 2], np.hypot(ds[:, 0], ds[:, 1])) < _treeline(np.arctan2(ds[:, 1], ds[:, 0]), seed)
     colour[np.flatnonzero(sky)[edge]] = np.array(look.treeline, F32)
-    colour[down] = np.where(is_plant[:, None], plant_col, soil) * _light(look, lambert, shadow)
+    colour[down[gr]] = soil * soil_light
+    colour[down[pl]] = plant_col * plant_light
     return colour.reshape(size, size, 3), t.reshape(size, size)
 
 
