@@ -97,7 +97,8 @@ def test_scene_statistics_on_known_inputs():
     episodes = np.repeat([0, 1], 4)
     between = np.c_[episodes * 1.0, np.tile([0.0, 1.0], 4), np.ones(8)]  # all between, all within, constant
     share = scene_stats.within_episode_share(between, episodes)
-    np.testing.assert_allclose(share[:2], [0.0, 1.0]) and np.isnan(share[2])
+    np.testing.assert_allclose(share[:2], [0.0, 1.0], atol=1e-12)
+    assert np.isnan(share[2])  # a constant dimension has no share
     k = Intrinsics(16, 16, 16, 16, 32, 32)
     wall = np.full((32, 32), 2.0)  # a wall 2 m ahead
     yaw = scene_stats.image_motion_px(wall, np.array([0, 0, 0, 0, 0, 0.05]), k)
