@@ -225,9 +225,10 @@ class DepthLewmConfig(PreTrainedConfig):
             if not isinstance(value, int) or value < 1:
                 raise ConfigError(f"`{name}` must be a positive integer. Got {name}={value!r}.")
         if self.image_size % self.patch_size != 0:
+            below = self.image_size // self.patch_size * self.patch_size
+            nearest = " or ".join(str(s) for s in (below, below + self.patch_size) if s > 0)
             raise ConfigError(
-                f"`image_size` must be a multiple of `patch_size`. Got image_size={self.image_size}, "
-                f"patch_size={self.patch_size}."
+                f"`image_size` {self.image_size} is not a multiple of `patch_size` {self.patch_size}; use {nearest}."
             )
         if self.embed_dim % self.encoder_heads != 0:
             raise ConfigError(

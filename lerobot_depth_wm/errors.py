@@ -5,8 +5,13 @@ class DepthWMError(Exception):
     """Base class: an error a user can act on (the message says what was wrong, where, and the fix)."""
 
 
-class ConfigError(DepthWMError, ValueError):
-    """A configuration value or a dataset feature does not fit the policy."""
+class ConfigError(DepthWMError):
+    """A configuration value or a dataset feature does not fit the policy.
+
+    Deliberately not a ValueError: draccus (LeRobot's config parser) replaces a TypeError or ValueError raised
+    while building a config by "Couldn't instantiate class ...", but passes any other exception's message on,
+    so `lerobot-train --policy.image_size=60` shows the config's own reason.
+    """
 
 
 class BatchError(DepthWMError, ValueError):

@@ -4,20 +4,26 @@ deployable LeRobot pretrained-model folder.
 The output has the vanilla architecture (config.json with replinear_rank=0, no branch tensors in
 model.safetensors, float32 weights) plus the checkpoint's processors, and loads with
 `DepthLewmPolicy.from_pretrained(OUT_DIR)` or LeRobot's `--policy.path=OUT_DIR`. Training checkpoints are
-left untouched (they keep the branches so `--resume=true` works).
+left untouched (they keep the branches so `--resume=true` works): OUT_DIR may not be, contain or lie inside
+the checkpoint or any training run, and `--overwrite` only replaces a previous export (recognised by the
+marker file export writes last). The folder is built in a hidden sibling `.OUT_DIR.partial/` and renamed
+into place when complete, so an interrupted export never leaves a folder that loads.
 """
 
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import shutil
-import tempfile
 from pathlib import Path
 
-import torch
-
-from lerobot_depth_wm.errors import CheckpointError
+from lerobot_depth_wm.pretrained_files import (
+    check_output_dir,
+    check_pretrained_files,
+    find_pretrained_dir,
+    replace_dir,
+    staging_dir,
+    write_marker,
+)
 
 PROCESSOR_PATTERNS = ("policy_preprocessor*", "policy_postprocessor*")
 
@@ -27,52 +33,38 @@ def merge_policy(policy):
 
     The result computes the same function as `policy` in eval mode (relative error ~1e-6 in float32).
     """
-    from lerobot_depth_wm.model.replinear import merged_state_dict
-    from lerobot_depth_wm.modeling_depth_lewm import DepthLewmPolicy
-
-    config = dataclasses.replace(policy.config, replinear_rank=0, pretrained_path=None)
-    merged = DepthLewmPolicy(config)
-    merged.load_state_dict(merged_state_dict(policy), strict=True)
-    return merged.to(dtype=torch.float32, device=next(policy.parameters()).device).eval()
-
-
-def resolve_pretrained_dir(path: Path) -> Path:
-    """Accept a pretrained_model folder, a checkpoint step folder, or a training output dir (uses `last`)."""
-    for candidate in (path, path / "pretrained_model", path / "checkpoints" / "last" / "pretrained_model"):
-        if (candidate / "config.json").is_file():
-            return candidate
-    raise CheckpointError(
-        f"No config.json under {path}: pass OUTPUT_DIR, OUTPUT_DIR/checkpoints/<step>, or its pretrained_model folder."
-    )
+    return policy.merged()
 
 
 def export_checkpoint(checkpoint_dir: Path, out_dir: Path, overwrite: bool = False) -> Path:
     """Merge `checkpoint_dir` into `out_dir` (written atomically: nothing half-written on failure)."""
-    source = resolve_pretrained_dir(Path(checkpoint_dir))
-    out_dir = Path(out_dir)
-    if out_dir.exists() and not overwrite:
-        raise CheckpointError(f"{out_dir} already exists; choose a new OUT_DIR or pass --overwrite.")
+    checkpoint_dir = Path(checkpoint_dir)
+    source = find_pretrained_dir(checkpoint_dir)
+    out_dir = check_output_dir(out_dir, [checkpoint_dir, source], flag="OUT_DIR", overwrite=overwrite)
     policy = _load_cpu(source)
     merged = merge_policy(policy)
+    staging = staging_dir(out_dir)
+    shutil.rmtree(staging, ignore_errors=True)  # left by an interrupted export
     out_dir.parent.mkdir(parents=True, exist_ok=True)
-    with tempfile.TemporaryDirectory(dir=out_dir.parent, prefix=f".{out_dir.name}.") as tmp:
-        staging = Path(tmp) / "export"
+    try:
         merged.save_pretrained(staging)
         for pattern in PROCESSOR_PATTERNS:
             for file in sorted(source.glob(pattern)):
                 shutil.copy2(file, staging / file.name)
-        if out_dir.exists():
-            shutil.rmtree(out_dir)
-        staging.rename(out_dir)
+        check_pretrained_files(staging, merged=True)
+        write_marker(staging, source)
+        replace_dir(staging, out_dir)
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
     return out_dir
 
 
 def _load_cpu(source: Path):
     from lerobot.configs import PreTrainedConfig
 
-    from lerobot_depth_wm.modeling_depth_lewm import DepthLewmPolicy, check_pretrained_folder
+    from lerobot_depth_wm.modeling_depth_lewm import DepthLewmPolicy
 
-    check_pretrained_folder(source)  # before draccus parses a foreign config
+    check_pretrained_files(source, merged=False)  # before draccus parses a foreign config
     config = PreTrainedConfig.from_pretrained(source)
     config.device = "cpu"
     return DepthLewmPolicy.from_pretrained(source, config=config)
@@ -84,8 +76,11 @@ def configure_export_parser(parser: argparse.ArgumentParser) -> None:
         type=Path,
         help="training output dir (uses checkpoints/last), a checkpoints/<step> folder, or its pretrained_model folder",
     )
-    parser.add_argument("out_dir", type=Path, help="folder to write (must not exist unless --overwrite)")
-    parser.add_argument("--overwrite", action="store_true", help="replace OUT_DIR if it exists")
+    parser.add_argument(
+        "out_dir", type=Path,
+        help="folder to write: new, or a previous export with --overwrite; never inside the checkpoint or a training run",
+    )
+    parser.add_argument("--overwrite", action="store_true", help="replace OUT_DIR if it holds a previous export")
 
 
 def run_export(args: argparse.Namespace) -> int:

@@ -14,13 +14,13 @@ teacher, RepLinear) in shared/seed/.
 
 from __future__ import annotations
 
-import json
+import dataclasses
 import os
 from collections import deque
 from pathlib import Path
 
 import torch
-from safetensors import safe_open
+from safetensors import SafetensorError
 from safetensors.torch import load_model as load_model_as_safetensor
 from torch import Tensor
 
@@ -32,13 +32,11 @@ from lerobot.utils.device_utils import resolve_safetensors_device
 from lerobot_depth_wm.configuration_depth_lewm import DepthLewmConfig
 from lerobot_depth_wm.errors import BatchError, CheckpointError
 from lerobot_depth_wm.losses import SIGReg, depth_alignment_loss, prediction_loss
-from lerobot_depth_wm.model.replinear import is_branch_key
+from lerobot_depth_wm.model.replinear import is_branch_key, merged_state_dict
 from lerobot_depth_wm.model.teacher_view import grayscale_view
 from lerobot_depth_wm.model.world_model import LeWorldModel
 from lerobot_depth_wm.planning import cem_plan
-
-WEIGHTS_NAME = "model.safetensors"
-PICKLED_SUFFIXES = (".bin", ".pt", ".pth", ".pkl", ".ckpt")
+from lerobot_depth_wm.pretrained_files import SAFETENSORS_FIX, check_pretrained_files, read_safetensors_header
 
 
 def effective_rank(z: Tensor) -> Tensor:
@@ -81,9 +79,19 @@ class DepthLewmPolicy(PreTrainedPolicy):
 
     def push_model_to_hub(self, *args, **kwargs):
         """Upload a MERGED copy (no RepLinear branches); lerobot-train calls this at the end of a run."""
-        from lerobot_depth_wm.hub import push_policy_from_training
+        from lerobot_depth_wm.model_repo import push_policy_from_training
 
         return push_policy_from_training(self, *args, **kwargs)
+
+    def merged(self) -> DepthLewmPolicy:
+        """A new eval-mode policy with replinear_rank=0 whose float32 weights fold in every branch.
+
+        It computes the same function as `self` in eval mode (relative error ~1e-6 in float32).
+        """
+        config = dataclasses.replace(self.config, replinear_rank=0, pretrained_path=None)
+        merged = type(self)(config)
+        merged.load_state_dict(merged_state_dict(self), strict=True)
+        return merged.to(dtype=torch.float32, device=next(self.parameters()).device).eval()
 
     # Inference API (tensors in, tensors out) -----------------------------------------------------------
     def encode(self, images: Tensor) -> Tensor:
@@ -311,7 +319,7 @@ class DepthLewmPolicy(PreTrainedPolicy):
         cli_overrides = kwargs.pop("cli_overrides", [])
         model_id = str(pretrained_name_or_path)
         if os.path.isdir(model_id):
-            check_pretrained_folder(Path(model_id))
+            check_pretrained_files(Path(model_id), merged=False)
         if config is None:
             config = PreTrainedConfig.from_pretrained(
                 model_id,
@@ -329,8 +337,7 @@ class DepthLewmPolicy(PreTrainedPolicy):
     @classmethod
     def _load_as_safetensor(cls, model, model_file: str, map_location: str, strict: bool):
         expected = {k: tuple(v.shape) for k, v in model.state_dict().items()}
-        with safe_open(model_file, framework="pt") as fh:
-            found = {k: tuple(fh.get_slice(k).get_shape()) for k in fh.keys()}
+        found = read_safetensors_header(model_file)  # a truncated or garbled file: CheckpointError naming it
         unexpected = sorted(set(found) - set(expected))
         missing = sorted(set(expected) - set(found))
         branches = [k for k in unexpected if is_branch_key(k)]
@@ -351,29 +358,8 @@ class DepthLewmPolicy(PreTrainedPolicy):
         if wrong:
             detail = ", ".join(f"{k}: file {found[k]} vs model {expected[k]}" for k in wrong[:5])
             raise CheckpointError(f"{model_file}: tensor shapes do not match the config: {detail}.")
-        load_model_as_safetensor(model, model_file, strict=True, device=resolve_safetensors_device(map_location))
+        try:
+            load_model_as_safetensor(model, model_file, strict=True, device=resolve_safetensors_device(map_location))
+        except SafetensorError as err:  # bytes that the header accepts but the tensors do not (e.g. a bad dtype)
+            raise CheckpointError(f"{model_file}: {SAFETENSORS_FIX} ({err}).") from err
         return model
-
-
-def check_pretrained_folder(folder: Path) -> None:
-    """Raise CheckpointError unless `folder` has a depth_lewm config.json and safetensors weights."""
-    config_file = folder / "config.json"
-    if not config_file.is_file():
-        raise CheckpointError(
-            f"{folder} has no config.json: pass a pretrained-model folder, e.g. "
-            "OUTPUT_DIR/checkpoints/last/pretrained_model or a `depth-wm export` output."
-        )
-    try:
-        policy_type = json.loads(config_file.read_text()).get("type")
-    except json.JSONDecodeError as err:
-        raise CheckpointError(f"{config_file} is not valid JSON: {err}") from err
-    if policy_type != "depth_lewm":
-        raise CheckpointError(f"{config_file} has type {policy_type!r}, not 'depth_lewm'; load it with its own policy class.")
-    if not (folder / WEIGHTS_NAME).is_file():
-        pickled = sorted(p.name for p in folder.iterdir() if p.suffix in PICKLED_SUFFIXES)
-        if pickled:
-            raise CheckpointError(
-                f"{folder} has pickled weights {pickled} and no {WEIGHTS_NAME}; pickled files can run code on load "
-                "and are refused. Convert them to safetensors in a trusted environment."
-            )
-        raise CheckpointError(f"{folder} has no {WEIGHTS_NAME}.")

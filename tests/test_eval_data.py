@@ -195,7 +195,7 @@ def test_eval_reads_policy_and_dataset_from_the_hub_at_a_revision(world, local_h
     from huggingface_hub import HfApi
 
     from lerobot_depth_wm.eval.suite import EvalOptions, evaluate
-    from lerobot_depth_wm.hub import push_dataset
+    from lerobot_depth_wm.dataset_hub import push_dataset
 
     push_dataset(world["field"], "alice/field_val")
     merged = save_untrained_policy(world["field"], tmp_path / "merged", replinear_rank=0)

@@ -32,11 +32,11 @@ def trained_checkpoint(tiny_rgbd, policy_kit, tmp_path):
                 p.normal_(std=0.05)
     policy.train()
     policy.forward(kit.batch())  # move BatchNorm statistics away from their init
-    folder = tmp_path / "checkpoints" / "000002" / "pretrained_model"
+    folder = tmp_path / "run" / "checkpoints" / "000002" / "pretrained_model"
     policy.save_pretrained(folder)
     kit.preprocessor.save_pretrained(folder)
     kit.postprocessor.save_pretrained(folder)
-    (tmp_path / "checkpoints" / "last").symlink_to("000002")
+    (tmp_path / "run" / "checkpoints" / "last").symlink_to("000002")
     return kit, policy.eval(), folder
 
 
@@ -84,7 +84,7 @@ def _fields(cfg):
 def test_depth_wm_export_writes_a_loadable_merged_folder(trained_checkpoint, tiny_rgbd, tmp_path, capsys):
     kit, policy, folder = trained_checkpoint
     out = tmp_path / "export"
-    assert depth_wm(["export", str(tmp_path), str(out)]) == 0  # the output dir resolves to checkpoints/last
+    assert depth_wm(["export", str(tmp_path / "run"), str(out)]) == 0  # the output dir resolves to checkpoints/last
     config = json.loads((out / "config.json").read_text())
     assert config["type"] == "depth_lewm" and config["replinear_rank"] == 0
     with safe_open(out / "model.safetensors", framework="pt") as fh:
@@ -163,4 +163,4 @@ def test_foreign_and_pickled_checkpoints_are_refused(trained_checkpoint, tmp_pat
     with pytest.raises(CheckpointError, match=r"pickled weights \['pytorch_model.bin'\]"):
         DepthLewmPolicy.from_pretrained(pickled)
     with pytest.raises(CheckpointError, match="no config.json"):
-        DepthLewmPolicy.from_pretrained(tmp_path)
+        DepthLewmPolicy.from_pretrained(tmp_path / "run")

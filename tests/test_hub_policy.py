@@ -39,7 +39,7 @@ def trained_checkpoint(make_dataset, policy_kit, tmp_path):
         for m in branches:
             m.branch_b.normal_(std=0.05)
     kit.policy.eval()
-    ckpt = tmp_path / "checkpoints" / "000010" / "pretrained_model"
+    ckpt = tmp_path / "run" / "checkpoints" / "000010" / "pretrained_model"
     kit.policy.save_pretrained(ckpt)
     kit.preprocessor.save_pretrained(ckpt)
     kit.postprocessor.save_pretrained(ckpt)

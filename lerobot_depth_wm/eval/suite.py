@@ -11,6 +11,7 @@ import itertools
 import json
 import os
 import shutil
+import sys
 import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -24,6 +25,7 @@ from lerobot_depth_wm.eval import rollout as rollout_mod
 from lerobot_depth_wm.eval import surprise as surprise_mod
 from lerobot_depth_wm.eval import vo_probe
 from lerobot_depth_wm.eval.data import (
+    DELTA_POSE_KEY,
     RGB_KEY,
     EncodedDataset,
     LatentCache,
@@ -210,6 +212,13 @@ def evaluate(policies, datasets, out_dir, options: EvalOptions | None = None, *,
     data = {s.name: load_dataset(s, options.image_key) for s in data_sources}
     if options.probe_train is not None and data[options.probe_train].delta_pose is None:
         raise ConfigError(f"--probe-train {options.probe_train!r} has no delta_pose feature to fit the probe on.")
+    no_pose = [d for d, ds in data.items() if ds.delta_pose is None]
+    if "vo" in options.metrics and no_pose:  # said before any encoding: fail if nothing else can run
+        note = f"--dataset {', '.join(no_pose)} has no `{DELTA_POSE_KEY}` feature, the VO probe's target"
+        if len(no_pose) == len(data) and set(options.metrics) == {"vo"}:
+            raise ConfigError(f"{note}; --metrics vo has nothing to evaluate. Convert with `depth-wm convert` "
+                              "(which writes it) or choose other --metrics.")
+        print(f"WARNING: {note}; the VO probe skips it (listed under Skipped in the report).", file=sys.stderr)
     variants = {}
     if "surprise" in options.metrics:
         s = options.surprise
