@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import concurrent.futures
 import importlib
+import math
 import multiprocessing
 import os
 import queue as queue_mod
@@ -34,6 +35,7 @@ from dataset_conversion import writer as W
 from dataset_conversion.errors import ConversionError
 from dataset_conversion.poses import body_motion, compose, hold_commands, interpolate_poses, planar_actions, relative_to_first
 from dataset_conversion.sources.base import EpisodeSpec, RawEpisode, ReaderOptions
+from lerobot_depth_wm.errors import ConfigError
 
 SOURCES = {
     "tartanground": "dataset_conversion.sources.tartanground",
@@ -124,6 +126,10 @@ def episode_segments(raw: RawEpisode, settings: ConvertSettings) -> tuple[list[d
     """Plan the dataset episodes of one source episode: per segment, frame indices and per-frame targets."""
     dropped = Counter(raw.dropped)
     stamps = raw.stamps_ns
+    if len(stamps) < 2:
+        raise ConversionError(
+            f"{raw.source_path}: the episode has {len(stamps)} frame; at least 2 are needed (the action is t -> t+1)."
+        )
     _, inside = interpolate_poses(raw.odom_ns, raw.odom_poses, stamps, f"{raw.source_path} odometry")
     if (~inside).any():
         dropped["outside the odometry time range"] += int((~inside).sum())
@@ -265,10 +271,7 @@ def _val_indices(n: int, val: float) -> set[int]:
     """Episode indices held out: N episodes (val >= 1) or a fraction (0 < val < 1), spread evenly, never all."""
     if val <= 0:
         return set()
-    k = int(val) if val >= 1 else int(round(val * n))
-    if val >= 1 and val != int(val):
-        raise ConversionError(f"--val-episodes {val}: give a whole number of episodes or a fraction below 1.")
-    k = max(k, 1)
+    k = max(int(val) if val >= 1 else int(round(val * n)), 1)  # val checked in check_arguments
     if k >= n:
         raise ConversionError(
             f"--val-episodes {val} would hold out {k} of {n} source episodes, leaving none for training. "
@@ -277,13 +280,47 @@ def _val_indices(n: int, val: float) -> set[int]:
     return {int(i) for i in np.linspace(0, n - 1, k + 2)[1:-1].round()} if k < n - 1 else set(range(1, n))
 
 
+def check_arguments(repo_id: str, *, image_size: int, fps: int | None, val_episodes: float, on_error: str,
+                    workers: int | None, action_from: str, cmd_timeout_s: float) -> None:
+    """Every argument, before any file is read or written (the repo ids with the Hub's own rules, with or
+    without --push-to-hub, so a later push cannot fail on the name)."""
+    from lerobot_depth_wm.hub_access import check_repo_id
+
+    if on_error not in ON_ERROR:
+        raise ConversionError(f"--on-error {on_error!r}: use one of {ON_ERROR}.")
+    if action_from not in ACTION_FROM:
+        raise ConversionError(f"--action-from {action_from!r}: use one of {ACTION_FROM}.")
+    if image_size < MIN_IMAGE_SIZE or image_size % 2:
+        raise ConversionError(f"--image-size {image_size}: must be even (video chroma) and at least {MIN_IMAGE_SIZE}.")
+    if fps is not None and fps <= 0:
+        raise ConversionError(f"--fps {fps}: must be a positive number of frames per second.")
+    if not math.isfinite(val_episodes) or val_episodes < 0:
+        raise ConversionError(
+            f"--val-episodes {val_episodes}: give a number of episodes (>= 1), a fraction (0 < f < 1) or 0 for none."
+        )
+    if val_episodes >= 1 and val_episodes != int(val_episodes):
+        raise ConversionError(f"--val-episodes {val_episodes}: give a whole number of episodes or a fraction below 1.")
+    if workers is not None and workers < 1:
+        raise ConversionError(f"--workers {workers}: must be at least 1.")
+    if not (math.isfinite(cmd_timeout_s) and cmd_timeout_s > 0):
+        raise ConversionError(f"--cmd-timeout {cmd_timeout_s}: must be a positive number of seconds.")
+    try:
+        check_repo_id(repo_id)
+        if val_episodes:
+            check_repo_id(repo_id + "_val")
+    except ConfigError as err:
+        raise ConversionError(f"--repo-id: {err}") from None
+
+
 def _resolve_fps(specs: list[EpisodeSpec], fps: int | None) -> int:
     rates = [s.rate_hz for s in specs if s.rate_hz]
     if fps is not None:
-        if fps <= 0:
-            raise ConversionError(f"--fps {fps}: must be a positive number of frames per second.")
         return int(fps)
     if not rates:
+        problems = [s.rate_problem for s in specs if s.rate_problem]
+        if problems:  # the real cause first (e.g. unsorted stamps), then what it prevents
+            more = f" ({len(problems) - 1} more episodes alike)" if len(problems) > 1 else ""
+            raise ConversionError(f"{problems[0]}{more} The source frame rate cannot be inferred until this is fixed.")
         raise ConversionError("Cannot infer the source frame rate (fewer than 2 frames per episode); pass --fps.")
     return max(1, int(round(float(np.median(rates)))))
 
@@ -322,12 +359,8 @@ def convert(
         synthetic: for source "synthetic": keyword arguments of `sources.synthetic.render` (domain, n_episodes, ...).
     """
     t0 = time.perf_counter()
-    if on_error not in ON_ERROR:
-        raise ConversionError(f"--on-error {on_error!r}: use one of {ON_ERROR}.")
-    if action_from not in ACTION_FROM:
-        raise ConversionError(f"--action-from {action_from!r}: use one of {ACTION_FROM}.")
-    if image_size < MIN_IMAGE_SIZE or image_size % 2:
-        raise ConversionError(f"--image-size {image_size}: must be even (video chroma) and at least {MIN_IMAGE_SIZE}.")
+    check_arguments(repo_id, image_size=image_size, fps=fps, val_episodes=val_episodes, on_error=on_error,
+                    workers=workers, action_from=action_from, cmd_timeout_s=cmd_timeout_s)
     root = Path(root).absolute()
     val_root = root.with_name(root.name + "_val") if val_episodes else None
     W.check_target(root)
@@ -417,8 +450,8 @@ def convert(
         else:
             summary.val_root, summary.val_repo_id = str(target), rid
             summary.val_episodes, summary.val_frames = ds_meta.total_episodes, ds_meta.total_frames
-    if push_to_hub:  # lerobot_depth_wm.hub wraps LeRobot's own push_to_hub (and its Hub error messages)
-        from lerobot_depth_wm.hub import push_dataset
+    if push_to_hub:  # lerobot_depth_wm.dataset_hub wraps LeRobot's own push_to_hub (and its Hub error messages)
+        from lerobot_depth_wm.dataset_hub import push_dataset
 
         for _, target, rid in outputs:
             push_dataset(LeRobotDataset(rid, root=target, video_backend=W.VIDEO_BACKEND), rid, private=private)

@@ -13,6 +13,7 @@ import json
 import logging
 import os
 import shutil
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -119,11 +120,12 @@ class EpisodeWriter:
             self.dataset.clear_episode_buffer()
 
     def finalize(self) -> bool:
-        """Finish the files; returns False when no episode was written (nothing on disk)."""
+        """Finish the files; returns False when no episode was saved (a dataset opened for an episode that
+        then failed holds no episode and must not be published)."""
         if self.dataset is None:
             return False
         self.dataset.finalize()
-        return True
+        return self.episodes > 0
 
 
 @contextlib.contextmanager
@@ -150,14 +152,33 @@ def staging_dir(root: Path) -> Path:
 
 
 def check_target(root: Path, what: str = "--root") -> None:
-    """Refuse to overwrite: a complete dataset or any non-empty folder at the target is an error."""
+    """Refuse to overwrite, and fail now rather than after the work: a complete dataset, a file or any
+    non-empty folder at the target is an error, and so is a target whose folder cannot be written."""
     root = Path(root)
     if is_complete(root):
         raise ConversionError(
             f"{root}: a complete dataset already exists ({what}). Choose another {what} or delete it to convert again."
         )
-    if root.exists() and (not root.is_dir() or any(root.iterdir())):
+    if root.exists() and not root.is_dir():
+        raise ConversionError(f"{root}: is a file, not a folder ({what}). Choose a new folder; nothing was written.")
+    if root.exists() and any(root.iterdir()):
         raise ConversionError(f"{root}: exists and is not empty ({what}). Choose a new folder; nothing was written.")
+    check_writable(root.absolute().parent, what)
+
+
+def check_writable(folder: Path, what: str) -> None:
+    """The staging folder and the output are created in `folder` (or its first existing ancestor): try it."""
+    existing = next(p for p in (folder, *folder.parents) if p.exists())
+    if not existing.is_dir():
+        raise ConversionError(f"{existing}: is a file, so {what} {folder} cannot be created. Choose another folder.")
+    try:
+        probe = tempfile.mkdtemp(dir=existing, prefix=".depth-wm-write-test-")
+        os.rmdir(probe)
+    except OSError as err:
+        raise ConversionError(
+            f"{existing}: cannot write there ({err.strerror}), so {what} {folder} cannot be created. Choose a "
+            "writable folder; nothing was converted."
+        ) from None
 
 
 def start_staging(root: Path) -> Path:
@@ -169,9 +190,26 @@ def start_staging(root: Path) -> Path:
     return stage
 
 
+def total_episodes(root: Path) -> int:
+    return int(json.loads((Path(root) / "meta" / "info.json").read_text()).get("total_episodes", 0))
+
+
+def remove_empty_dirs(root: Path) -> None:
+    """Drop folders LeRobot left empty (e.g. `images/`, the frame buffer of the video encoder)."""
+    for folder in sorted((p for p in Path(root).rglob("*") if p.is_dir()), key=lambda p: len(p.parts), reverse=True):
+        if not any(folder.iterdir()):
+            folder.rmdir()
+
+
 def publish(built: Path, root: Path) -> None:
-    """Move a complete dataset into place in one rename (same filesystem: the staging folder is a sibling)."""
+    """Move a complete dataset into place in one rename (same filesystem: the staging folder is a sibling).
+
+    The one gate every dataset passes: an empty dataset (no episode) is never published.
+    """
     root = Path(root)
+    if not is_complete(built) or total_episodes(built) == 0:
+        raise ConversionError(f"{root}: no episode was converted, so no dataset is written there (nothing was published).")
+    remove_empty_dirs(built)
     if root.is_dir() and not any(root.iterdir()):
         root.rmdir()
     root.parent.mkdir(parents=True, exist_ok=True)

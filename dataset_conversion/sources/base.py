@@ -37,6 +37,7 @@ class EpisodeSpec:
     path: str
     frames_hint: int  # expected frame count, for progress bars
     rate_hz: float | None = None  # source frame rate (median of stamp differences), picks the default fps
+    rate_problem: str | None = None  # why rate_hz is unknown (e.g. unsorted stamps), said before 'pass --fps'
     extra: tuple = ()  # reader-specific picklable details (e.g. a bag's time window)
 
 

@@ -47,19 +47,21 @@ def list_episodes(input_path: Path, options: ReaderOptions) -> list[EpisodeSpec]
         )
     specs = []
     for d in dirs:
-        stamps = _frame_stamps_quick(d / "frames.csv")
-        rate = 1e9 / float(np.median(np.diff(stamps))) if len(stamps) > 1 and np.all(np.diff(stamps) > 0) else None
-        specs.append(EpisodeSpec(name=d.name, path=str(d), frames_hint=len(stamps), rate_hz=rate))
+        stamps, problem = _planning_stamps(d / "frames.csv")
+        rate = 1e9 / float(np.median(np.diff(stamps))) if problem is None else None
+        specs.append(EpisodeSpec(name=d.name, path=str(d), frames_hint=len(stamps), rate_hz=rate, rate_problem=problem))
     return specs
 
 
-def _frame_stamps_quick(path: Path) -> np.ndarray:
-    """Stamps of frames.csv for planning (validation happens in open_episode); empty if unreadable."""
+def _planning_stamps(path: Path) -> tuple[np.ndarray, str | None]:
+    """Stamps of frames.csv for planning, and why they give no frame rate (open_episode fails on the same)."""
     try:
-        with path.open(newline="") as f:
-            return np.array([int(r[0]) for r in list(csv.reader(f))[1:] if r], dtype=np.int64)
-    except (OSError, ValueError, IndexError):
-        return np.zeros(0, dtype=np.int64)
+        stamps = _stamps([r[0] for r in _read_table(path, FRAMES_HEADER)], path)
+    except (ConversionError, OSError, UnicodeDecodeError) as err:
+        return np.zeros(0, dtype=np.int64), str(err)
+    if len(stamps) < 2:
+        return stamps, f"{path}: the episode has {len(stamps)} frame; at least 2 are needed (the action is t -> t+1)."
+    return stamps, None
 
 
 def _read_table(path: Path, header: list[str]) -> list[list[str]]:
@@ -103,6 +105,17 @@ def _stamps(column: list[str], path: Path) -> np.ndarray:
     return stamps
 
 
+def _inside(root: Path, name: str, table: Path, row: int) -> Path:
+    """A file named in frames.csv, refused when it leaves the episode folder (absolute, `..`, symlinked out)."""
+    path = root / name
+    if not path.resolve().is_relative_to(root.resolve()):
+        raise ConversionError(
+            f"{table}: data row {row + 1} names {name!r}, which lies outside the episode folder {root}. File names "
+            "must be relative to the episode folder (e.g. rgb/000000.png)."
+        )
+    return path
+
+
 def open_episode(spec: EpisodeSpec, options: ReaderOptions) -> RawEpisode:
     root = Path(spec.path)
     meta_path = root / "meta.json"
@@ -123,8 +136,8 @@ def open_episode(spec: EpisodeSpec, options: ReaderOptions) -> RawEpisode:
     if not rows:
         raise ConversionError(f"{frames_path}: the episode has no frames. Remove the episode folder or record frames.")
     stamps = _stamps([r[0] for r in rows], frames_path)
-    rgb_files = [root / r[1] for r in rows]
-    depth_files = [root / r[2] for r in rows]
+    rgb_files = [_inside(root, r[1], frames_path, i) for i, r in enumerate(rows)]
+    depth_files = [_inside(root, r[2], frames_path, i) for i, r in enumerate(rows)]
     for kind, files in (("rgb", rgb_files), ("depth", depth_files)):
         absent = [i for i, p in enumerate(files) if not p.is_file()]
         if absent:
