@@ -101,6 +101,8 @@ def pull_pretrained(repo_id: str, *, revision: str | None = None, out_dir: str |
     from huggingface_hub import HfApi, snapshot_download
 
     check_repo_id(repo_id)
+    if out_dir is not None:  # local problems first, before any request
+        out_dir = check_output_dir(out_dir, [], flag="--out", overwrite=True)
     with hub_errors("Downloading", repo_id):
         info = HfApi().model_info(repo_id, revision=revision)
         files = {s.rfilename for s in info.siblings or []}
@@ -119,7 +121,6 @@ def pull_pretrained(repo_id: str, *, revision: str | None = None, out_dir: str |
         if out_dir is None:
             path = snapshot_download(repo_id, revision=info.sha, allow_patterns=ALLOWED_PATTERNS)  # pinned commit
         else:
-            out_dir = check_output_dir(out_dir, [], flag="--out", overwrite=True)
             staging = staging_dir(out_dir)
             shutil.rmtree(staging, ignore_errors=True)  # left by an interrupted pull
             path = snapshot_download(repo_id, revision=info.sha, allow_patterns=ALLOWED_PATTERNS, local_dir=str(staging))
