@@ -311,6 +311,7 @@ MODEL_CASES = [
     ("push-results-invalid-json", lambda run: (run.parent / "r.json").write_text("{"),
      ["push", "{ck}", "alice/wm", "--results", "{tmp}/r.json"], "not valid JSON"),
     ("pull-into-training-run", None, ["pull", "alice/wm", "--out", "{run}/pulled"], "lies inside the training run"),
+    ("pull-over-other-files", _previous_non_export, ["pull", "alice/wm", "--out", "{tmp}/mine"], "was not written by"),
     ("pull-invalid-repo-id", None, ["pull", "../../etc/x"], "Invalid Hub repo id"),
 ]
 
@@ -332,6 +333,16 @@ def test_export_overwrite_replaces_only_its_own_previous_export(run, tmp_path, c
     run_failing(["export", str(run), str(out)], tmp_path, capfd, "already exists")
     assert depth_wm(["export", str(run), str(out), "--overwrite"]) == 0
     assert tree(out).keys() == first.keys() and not list(tmp_path.glob(".merged.*"))
+
+
+def test_export_after_an_interrupted_export_starts_clean(run, tmp_path):
+    """kill -9 mid-export leaves only the hidden staging folder, which never loads and is rebuilt."""
+    partial = tmp_path / ".merged.partial"
+    partial.mkdir()
+    (partial / "config.json").write_text('{"type": "depth_lewm"')  # half-written
+    assert not (tmp_path / "merged").exists()
+    assert depth_wm(["export", str(run), str(tmp_path / "merged")]) == 0
+    assert not partial.exists() and (tmp_path / "merged" / ".depth-wm-output").is_file()
 
 
 @pytest.mark.parametrize("kind", ["truncated", "zero-byte", "garbled"])
