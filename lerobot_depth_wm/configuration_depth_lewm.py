@@ -228,7 +228,8 @@ class DepthLewmConfig(PreTrainedConfig):
             below = self.image_size // self.patch_size * self.patch_size
             nearest = " or ".join(str(s) for s in (below, below + self.patch_size) if s > 0)
             raise ConfigError(
-                f"`image_size` {self.image_size} is not a multiple of `patch_size` {self.patch_size}; use {nearest}."
+                f"`image_size` must be a multiple of `patch_size`: use {nearest}. Got image_size={self.image_size}, "
+                f"patch_size={self.patch_size}."
             )
         if self.embed_dim % self.encoder_heads != 0:
             raise ConfigError(

@@ -311,6 +311,7 @@ MODEL_CASES = [
     ("push-results-invalid-json", lambda run: (run.parent / "r.json").write_text("{"),
      ["push", "{ck}", "alice/wm", "--results", "{tmp}/r.json"], "not valid JSON"),
     ("pull-into-training-run", None, ["pull", "alice/wm", "--out", "{run}/pulled"], "lies inside the training run"),
+    ("push-offline", None, ["push", "{ck}", "alice/wm"], "and retry. Nothing was uploaded;"),
     ("pull-over-other-files", _previous_non_export, ["pull", "alice/wm", "--out", "{tmp}/mine"], "was not written by"),
     ("pull-invalid-repo-id", None, ["pull", "../../etc/x"], "Invalid Hub repo id"),
 ]
@@ -318,7 +319,9 @@ MODEL_CASES = [
 
 @pytest.mark.parametrize("case", MODEL_CASES, ids=[c[0] for c in MODEL_CASES])
 def test_export_push_pull_refuse_hostile_inputs(case, run, tmp_path, capfd, monkeypatch):
-    monkeypatch.setenv("HF_HUB_OFFLINE", "1")  # nothing here may need the network
+    import huggingface_hub.constants as hf_constants
+
+    monkeypatch.setattr(hf_constants, "HF_HUB_OFFLINE", True)  # nothing here may need the network
     name, edit, argv, fragment = case
     if edit is not None:
         edit(run)
@@ -377,8 +380,8 @@ def test_eval_vo_on_a_dataset_without_delta_pose_fails_before_encoding(tmp_path,
 
 # ----------------------------------------------------------------------------------------------- lerobot-train
 @pytest.mark.parametrize("flag, fragment", [
-    ("--policy.image_size=60", "`image_size` 60 is not a multiple of `patch_size` 8; use 56 or 64"),
-    ("--policy.replinear_rank=-1", "`replinear_rank` must be an integer >= 0"),
+    ("--policy.image_size=60", "`image_size` must be a multiple of `patch_size`: use 56 or 64. Got image_size=60"),
+    ("--policy.replinear_rank=-1", "`replinear_rank` must be an integer >= 0 (0 = no branches). Got replinear_rank=-1"),
 ])
 def test_lerobot_train_shows_the_configs_own_reason(flag, fragment, tmp_path, capfd, monkeypatch):
     """lerobot-train's entry point in-process (the `lerobot-train` script calls exactly this main)."""
