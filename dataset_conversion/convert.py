@@ -410,7 +410,7 @@ def convert(
             shards = [stage / f"shard{k}" / split for k, r in enumerate(results) if r["written"][split]]
             records = [rec for r in results for rec in r["records"][split]]
             if not shards:
-                reasons = "; ".join(f"{n}: {why}" for n, why in summary.skipped) or "no frames"
+                reasons = "; ".join(f"{n}: {why.rstrip('.')}" for n, why in summary.skipped) or "no frames"
                 raise ConversionError(f"No {split} episode could be converted from {input_path} ({reasons}).")
             out = stage / f"merged_{split}"
             W.merge_shards(shards, rid, out)

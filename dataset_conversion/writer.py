@@ -163,20 +163,21 @@ def check_target(root: Path, what: str = "--root") -> None:
         raise ConversionError(f"{root}: is a file, not a folder ({what}). Choose a new folder; nothing was written.")
     if root.exists() and any(root.iterdir()):
         raise ConversionError(f"{root}: exists and is not empty ({what}). Choose a new folder; nothing was written.")
-    check_writable(root.absolute().parent, what)
+    check_writable(root, what)
 
 
-def check_writable(folder: Path, what: str) -> None:
-    """The staging folder and the output are created in `folder` (or its first existing ancestor): try it."""
-    existing = next(p for p in (folder, *folder.parents) if p.exists())
+def check_writable(root: Path, what: str) -> None:
+    """The staging folder and `root` are created next to it, in its first existing ancestor: try that."""
+    root = Path(root).absolute()
+    existing = next(p for p in root.parents if p.exists())
     if not existing.is_dir():
-        raise ConversionError(f"{existing}: is a file, so {what} {folder} cannot be created. Choose another folder.")
+        raise ConversionError(f"{existing}: is a file, so {what} {root} cannot be created. Choose another folder.")
     try:
         probe = tempfile.mkdtemp(dir=existing, prefix=".depth-wm-write-test-")
         os.rmdir(probe)
     except OSError as err:
         raise ConversionError(
-            f"{existing}: cannot write there ({err.strerror}), so {what} {folder} cannot be created. Choose a "
+            f"{existing}: cannot write there ({err.strerror}), so {what} {root} cannot be created. Choose a "
             "writable folder; nothing was converted."
         ) from None
 

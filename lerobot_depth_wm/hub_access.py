@@ -15,6 +15,7 @@ from lerobot_depth_wm.errors import ConfigError, HubError
 # What a model repo may contain, for upload and for download (LeRobot's own push uses the same list plus
 # *.yaml). Pickled weights are never fetched: unpickling runs arbitrary code.
 ALLOWED_PATTERNS = ["*.safetensors", "*.json", "*.md"]
+MAX_SHOWN_ID = 100  # longer repo ids are shortened in messages
 
 
 def _endpoint() -> str:
@@ -28,12 +29,14 @@ def check_repo_id(repo_id: str) -> str:
     from huggingface_hub.errors import HFValidationError
     from huggingface_hub.utils import validate_repo_id
 
+    shown = repr(repo_id) if len(repo_id) <= MAX_SHOWN_ID else f"'{repo_id[:40]}...' ({len(repo_id)} characters)"
     try:
         validate_repo_id(repo_id)
     except HFValidationError as err:
-        raise ConfigError(f"Invalid Hub repo id {repo_id!r}: {err}") from err
+        reason = str(err).replace(f": '{repo_id}'", "").replace(f"'{repo_id}'", "it")  # the id once is enough
+        raise ConfigError(f"Invalid Hub repo id {shown}: {reason}") from None
     if repo_id.count("/") != 1:
-        raise ConfigError(f"Hub repo id {repo_id!r} must be OWNER/NAME (your user or organisation, then a name).")
+        raise ConfigError(f"Hub repo id {shown} must be OWNER/NAME (your user or organisation, then a name).")
     return repo_id
 
 

@@ -156,8 +156,8 @@ def check_output_dir(out: str | Path, inputs: list[str | Path], *, flag: str, ov
         if any(out.iterdir()):
             if not (out / OUTPUT_MARKER).is_file():
                 raise CheckpointError(
-                    f"{flag} {out} exists and was not written by `depth-wm export`/`pull`; --overwrite only replaces "
-                    "a previous export. Choose a new folder (nothing was written)."
+                    f"{flag} {out} exists and was not written by `depth-wm export` or `pull`, and only such a folder "
+                    "is ever replaced. Choose a new folder (nothing was written)."
                 )
             if not overwrite:
                 raise CheckpointError(f"{flag} {out} already exists (a previous export); choose a new folder or pass --overwrite.")

@@ -101,12 +101,13 @@ def _truncate(path: Path, n: int = 20) -> None:
 CONVERT_CASES = [
     # B1: every episode bad under --on-error skip-episode -> one line listing each skipped episode
     ("B1-all-episodes-skipped", lambda log: [_truncate(log / e / "rgb" / "0002.png") for e in ("ep00", "ep01")],
-     ["--on-error", "skip-episode"], ("No train episode could be converted", "ep00: ", "ep01: ", "0002.png")),
+     ["--on-error", "skip-episode"], ("No train episode could be converted", "ep00: ", "ep01: ", "0002.png", "JPEG); ep01")),
     # B2: only the held-out validation episode is bad -> no empty split, nothing published
     ("B2-val-episode-bad", lambda log: _truncate(log / "ep01" / "rgb" / "0001.png"),
      ["--on-error", "skip-episode", "--val-episodes", "1"], "No val episode could be converted"),
     # B6: an output folder that cannot be written is found before any work
-    ("B6-root-not-writable", None, ["--root", "/proc/depth-wm-test/out"], "/proc: cannot write there"),
+    ("B6-root-not-writable", None, ["--root", "/proc/depth-wm-test/out"],
+     ("/proc: cannot write there", "--root /proc/depth-wm-test/out cannot be created")),
     # B7: the real stamp problem comes first, not "pass --fps"
     ("B7-non-increasing", lambda log: _frames_csv(_single_episode(log), "ep00", _set_stamp(3, str(T0_NS))),
      [], "strictly increasing at data row 3"),
@@ -123,7 +124,7 @@ CONVERT_CASES = [
     # minor ones
     ("path-traversal", lambda log: _frames_csv(log, "ep00", lambda r: [r[0], r[1].replace("rgb/0000.png", "../../../../etc/passwd"), *r[2:]]),
      [], "outside the episode folder"),
-    ("repo-id-too-long", None, ["--repo-id", "me/" + "x" * 5000], "--repo-id"),
+    ("repo-id-too-long", None, ["--repo-id", "me/" + "x" * 5000], ("--repo-id", "(5003 characters)")),
     ("repo-id-traversal", None, ["--repo-id", "../../etc/x"], "--repo-id"),
     ("repo-id-bad-chars-push", None, ["--repo-id", "a b/c?d", "--push-to-hub"], "--repo-id"),
     ("one-frame-episode", lambda log: _frames_csv(_single_episode(log), "ep00", lambda r: r[:2]), [], "has 1 frame"),
