@@ -360,23 +360,43 @@ def test_from_pretrained_names_a_broken_weights_file(kind, run):
 
 
 # ----------------------------------------------------------------------------------------------- eval
-def test_eval_vo_on_a_dataset_without_delta_pose_fails_before_encoding(tmp_path, capfd):
+@pytest.fixture(scope="module")
+def no_pose(tmp_path_factory) -> tuple[Path, Path]:
+    """A dataset without `delta_pose` (1 episode, 8 frames of 32 px) and an untrained policy for it."""
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
     from eval_fixtures import contract_features, save_untrained_policy
 
+    base = tmp_path_factory.mktemp("nopose")
     features = {k: v for k, v in contract_features(32, with_depth=False).items() if k != "delta_pose"}
     features["observation.images.rgb"] = {**features["observation.images.rgb"], "dtype": "image"}
-    ds = LeRobotDataset.create(repo_id="local/nopose", fps=10, features=features, root=tmp_path / "nopose", use_videos=False)
-    for i in range(6):
+    ds = LeRobotDataset.create(repo_id="local/nopose", fps=10, features=features, root=base / "data", use_videos=False)
+    for i in range(8):
         ds.add_frame({"observation.images.rgb": np.full((32, 32, 3), 10 * i, np.uint8),
-                      "observation.state": np.zeros(7, np.float32), "action": np.zeros(3, np.float32), "task": "t"})
+                      "observation.state": np.zeros(7, np.float32), "action": np.full(3, 0.1 * i, np.float32),
+                      "task": "t"})
     ds.save_episode()
     ds.finalize()
-    policy = save_untrained_policy(tmp_path / "nopose", tmp_path / "policy", depth_weight=0.0)
-    argv = ["eval", "--policy", f"wm={policy}", "--dataset", f"field={tmp_path / 'nopose'}", "--metrics", "vo",
+    return base / "data", save_untrained_policy(base / "data", base / "policy", depth_weight=0.0)
+
+
+def test_eval_vo_on_a_dataset_without_delta_pose_fails_before_encoding(no_pose, tmp_path, capfd):
+    data, policy = no_pose
+    argv = ["eval", "--policy", f"wm={policy}", "--dataset", f"field={data}", "--metrics", "vo",
             "--out", str(tmp_path / "eval")]
     run_failing(argv, tmp_path, capfd, "--dataset field has no `delta_pose` feature")
+
+
+def test_eval_vo_without_delta_pose_beside_another_metric_warns_loudly(no_pose, tmp_path, capfd):
+    data, policy = no_pose
+    argv = ["eval", "--policy", f"wm={policy}", "--dataset", f"field={data}", "--metrics", "vo,rollout",
+            "--horizons", "1", "--out", str(tmp_path / "eval")]
+    assert depth_wm(argv) == 0
+    err = capfd.readouterr().err
+    assert "WARNING: --dataset field has no `delta_pose` feature" in err and "Traceback" not in err
+    results = json.loads((tmp_path / "eval" / "results.json").read_text())
+    assert any("no delta_pose" in s for s in results["skipped"]) and results["metrics"]["rollout"]["wm"]
+    assert "no delta_pose" in (tmp_path / "eval" / "report.md").read_text()
 
 
 # ----------------------------------------------------------------------------------------------- lerobot-train
