@@ -129,6 +129,10 @@ class DepthLewmConfig(PreTrainedConfig):
         cem_iterations: CEM iterations per plan (30).
         cem_init_std: Initial std of the sampling Gaussian, in normalised action units (1.0).
         cem_receding_horizon: Planned blocks executed before re-planning (1 = replan every block).
+        plan_action_range: Not set by users: [[low...], [high...]], the training dataset's action min / max
+            in normalised units, recorded at construction from the dataset statistics. CEM samples (and so
+            the plans) are clipped to it, so a closed loop never commands what the robot never did. None
+            (a policy built without statistics) plans unclipped.
 
     Args (optimisation, LeWM's released recipe):
         optimizer_lr: AdamW learning rate (5e-5).
@@ -191,6 +195,7 @@ class DepthLewmConfig(PreTrainedConfig):
     cem_iterations: int = 30
     cem_init_std: float = 1.0
     cem_receding_horizon: int = 1
+    plan_action_range: list[list[float]] | None = None
 
     # Optimisation
     optimizer_lr: float = 5e-5

@@ -19,12 +19,13 @@ import os
 from collections import deque
 from pathlib import Path
 
+import numpy as np
 import torch
 from safetensors import safe_open
 from safetensors.torch import load_model as load_model_as_safetensor
 from torch import Tensor
 
-from lerobot.configs import PreTrainedConfig
+from lerobot.configs import NormalizationMode, PreTrainedConfig
 from lerobot.policies.pretrained import PreTrainedPolicy
 from lerobot.utils.constants import ACTION, OBS_STATE
 from lerobot.utils.device_utils import resolve_safetensors_device
@@ -38,7 +39,23 @@ from lerobot_depth_wm.model.world_model import LeWorldModel
 from lerobot_depth_wm.planning import cem_plan
 
 WEIGHTS_NAME = "model.safetensors"
+NORMALIZER_EPS = 1e-8  # LeRobot's NormalizerProcessorStep default
 PICKLED_SUFFIXES = (".bin", ".pt", ".pth", ".pkl", ".ckpt")
+
+
+def normalised_action_range(stats: dict, mode: NormalizationMode) -> list[list[float]]:
+    """The dataset's action [min, max] per dimension mapped through the action normaliser -> [[low], [high]].
+
+    Mirrors LeRobot's NormalizerProcessorStep: MEAN_STD (x - mean) / (std + eps), MIN_MAX to [-1, 1].
+    """
+    mode = NormalizationMode(mode)
+    low, high = (np.asarray(stats[k], dtype=np.float64) for k in ("min", "max"))
+    if mode is NormalizationMode.MEAN_STD:
+        mean, std = (np.asarray(stats[k], dtype=np.float64) for k in ("mean", "std"))
+        low, high = (low - mean) / (std + NORMALIZER_EPS), (high - mean) / (std + NORMALIZER_EPS)
+    elif mode is NormalizationMode.MIN_MAX:
+        low, high = -np.ones_like(low), np.ones_like(high)
+    return [low.tolist(), high.tolist()]
 
 
 def effective_rank(z: Tensor) -> Tensor:
@@ -55,9 +72,13 @@ class DepthLewmPolicy(PreTrainedPolicy):
     name = "depth_lewm"
 
     def __init__(self, config: DepthLewmConfig, **kwargs):
-        # `make_policy` passes dataset_stats= and dataset_meta=: normalisation lives in the processors.
+        # `make_policy` passes dataset_stats= and dataset_meta=: normalisation lives in the processors; the
+        # planner only records the action range from them (saved in config.json).
         super().__init__(config)
         config.validate_features()
+        stats = (kwargs.get("dataset_stats") or {}).get(ACTION)
+        if config.plan_action_range is None and stats is not None:
+            config.plan_action_range = normalised_action_range(stats, config.normalization_mapping["ACTION"])
         self.config = config
         self.model = LeWorldModel(config)
         self.sigreg = SIGReg(config.sigreg_num_projections, config.sigreg_knots, config.sigreg_t_max, config.sigreg_seed)
@@ -258,6 +279,9 @@ class DepthLewmPolicy(PreTrainedPolicy):
         )
         if goal.shape[0] != B:
             goal = goal.expand(B, -1)
+        action_range = None
+        if cfg.plan_action_range is not None:  # per raw action -> per block of f actions: (2, fA)
+            action_range = history.new_tensor(cfg.plan_action_range).repeat(1, f)
         return cem_plan(
             self.model.predict,
             history,
@@ -269,6 +293,7 @@ class DepthLewmPolicy(PreTrainedPolicy):
             num_iterations=cfg.cem_iterations,
             init_std=cfg.cem_init_std,
             max_context=cfg.history_size,
+            action_range=action_range,
         )
 
     def _chunk(self, plan: Tensor) -> Tensor:

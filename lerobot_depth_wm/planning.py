@@ -26,6 +26,7 @@ def cem_plan(
     num_iterations: int,
     init_std: float,
     max_context: int,
+    action_range: Tensor | None = None,
     generator: torch.Generator | None = None,
 ) -> Tensor:
     """Plan `horizon` action blocks from the current history toward `goal`.
@@ -38,6 +39,8 @@ def cem_plan(
         horizon, num_samples, num_elites, num_iterations: CEM shape (5, 300, 30, 30 by default).
         init_std: Initial sampling std around the zero (mean) action, in normalised units.
         max_context: History length the predictor accepts.
+        action_range: Optional (2, fA) low / high bounds of every sampled block (normalised units); samples
+            are clipped to it, so the plan (a mean of clipped samples) stays inside too.
         generator: Optional RNG for reproducible plans (on the latents' device).
     Returns:
         (B, horizon, fA) the final mean of the sampling Gaussian (the plan).
@@ -52,6 +55,8 @@ def cem_plan(
     for _ in range(num_iterations):
         noise = torch.randn(B, S, horizon, fA, device=latents.device, dtype=latents.dtype, generator=generator)
         samples = mean[:, None] + std[:, None] * noise  # (B, S, h, fA)
+        if action_range is not None:
+            samples = samples.clamp(action_range[0], action_range[1])
         blocks = torch.cat([past, samples.reshape(B * S, horizon, fA)], dim=1)  # (B*S, n-1+h, fA)
         final = autoregressive_rollout(predict, ctx, blocks, horizon, max_context)[:, -1]  # (B*S, D)
         cost = (final.float() - goal.float().repeat_interleave(S, dim=0)).pow(2).mean(-1).view(B, S)  # terminal cost
