@@ -21,8 +21,9 @@ __all__ = ["DepthLewmConfig", "DepthLewmPolicy", "make_depth_lewm_pre_post_proce
 
 
 def register() -> None:
-    """Register `depth_lewm` with LeRobot (config type, LR schedule, processor step). Idempotent."""
-    for module in _EXPORTS.values():
+    """Register `depth_lewm` (config type, LR schedule, processor step) and the `depth_wm_goal` environment
+    with LeRobot. Idempotent."""
+    for module in (*_EXPORTS.values(), "envs.config"):
         importlib.import_module(f"{__name__}.{module}")
 
 
