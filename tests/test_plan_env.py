@@ -110,3 +110,20 @@ def test_lerobot_eval_runs_the_environment_with_an_exported_policy(tmp_path, mak
     assert info["overall"]["n_episodes"] == 2
     assert len(info["per_task"][0]["metrics"]["successes"]) == 2
     assert len(list((out / "videos").rglob("*.mp4"))) == 2
+
+
+def test_compare_plan_metric_appends_a_row_per_variant(tmp_path, make_dataset):
+    from lerobot_depth_wm.eval.plan_metric import run_plan_metric
+
+    ds = make_dataset(image_size=64, n_frames=8)
+    exports = {v: save_untrained_policy(ds.root, tmp_path / v, **TINY_PLANNER) for v in ("vanilla", "depth_reg")}
+    (tmp_path / "eval").mkdir()
+    (tmp_path / "eval" / "report.md").write_text("# Report\n\n| metric | vanilla | depth_reg |\n")
+    config = {"output_dir": str(tmp_path), "plan": {"episodes": 1, "baselines": ["oracle"], "env": {"episode_length": 3}}}
+    results = run_plan_metric(config, exports, log=lambda *_: None)
+    assert set(results["controllers"]) == {"vanilla", "depth_reg", "oracle"}
+    report = (tmp_path / "eval" / "report.md").read_text()
+    assert report.startswith("# Report") and "## Closed-loop goal reaching (plan)" in report
+    assert all(f"| {name} |" in report for name in ("vanilla", "depth_reg", "oracle"))
+    saved = json.loads((tmp_path / "eval" / "plan" / "results.json").read_text())
+    assert saved["settings"]["env"]["episode_length"] == 3 and len(saved["episodes"]["oracle"]) == 1

@@ -54,6 +54,12 @@ evaluate:
     rollout: {horizons: [10, 20]}
     surprise: {teleport_min_gap: 20, max_clips: 1000}
 
+# Closed-loop goal reaching in `--env.type=depth_wm_goal` for both variants next to the random, zero and
+# oracle baselines (lerobot_depth_wm/eval/plan_metric.py); the table is appended to the report.
+plan:
+  episodes: 10
+  env: {domain: field, episode_length: 60}
+
 quick:
   output_dir: outputs/demo-quick
   datasets:
@@ -72,3 +78,6 @@ quick:
     options:
       rollout: {horizons: [5, 10]}
       surprise: {teleport_min_gap: 10, max_clips: 200}
+  plan:
+    episodes: 2
+    env: {domain: field, episode_length: 15}

@@ -32,6 +32,7 @@ Config (YAML; relative paths are relative to the working directory):
       out_of_domain: [offroad]      # the paper's TartanGround rows, repeated per dataset
       baseline: vanilla             # paired differences are taken against it (default vanilla)
       model: depth_reg              # the paper's model (default depth_reg)
+    plan: {episodes: 20}            # optional: closed-loop goal reaching per variant (eval/plan_metric.py)
 """
 
 from __future__ import annotations
@@ -306,6 +307,11 @@ def run_comparison(
                         lambda: {v: export_variant(c, out / "export" / sub / v, log) for v, c in checkpoints.items()})
         results = stage(f"evaluate{label}", False,
                         lambda: evaluate_exports(config, exports, log, overwrite=overwrite, eval_dir=out / "eval" / sub))
+        if config.get("plan"):
+            from lerobot_depth_wm.eval.plan_metric import run_plan_metric
+
+            results["plan"] = stage(f"plan (closed loop){label}", False,
+                                    lambda: run_plan_metric(config, exports, log, eval_dir=out / "eval" / sub))
         if seed is not None:
             per_seed[seed] = results
     if dry_run or not per_seed:
