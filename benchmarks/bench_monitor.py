@@ -1,0 +1,73 @@
+"""Monitor speed: real-time factor of `depth-wm monitor` (stream seconds per wall second) at 64 and 224 px.
+
+    python benchmarks/bench_monitor.py [--frames 100] [--sizes 64,224] [--device cpu]
+
+For each size, renders one synthetic `field` robolog episode (10 Hz) at that size and runs the full monitor
+(robolog reader, resampling, odometry actions, encode + predict per frame, outputs) with a randomly
+initialised policy of the matching shipped configuration: configs/depth_lewm_cpu.json at 64 px,
+configs/depth_lewm_paper.json at 224 px (speed does not depend on the weights). Prints the real-time factor
+(> 1: faster than the robot produces frames) and the milliseconds per frame.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import tempfile
+from pathlib import Path
+
+os.environ.setdefault("HF_HUB_OFFLINE", "1")
+
+import numpy as np  # noqa: E402
+import torch  # noqa: E402
+
+REPO = Path(__file__).resolve().parents[1]
+CONFIG_OF_SIZE = {64: "configs/depth_lewm_cpu.json", 224: "configs/depth_lewm_paper.json"}
+
+
+def random_policy(size: int, out: Path, device: str) -> Path:
+    """A pretrained folder (config, random weights, processors) of the shipped configuration for `size` px."""
+    from lerobot.configs.types import FeatureType, PolicyFeature
+    from lerobot.policies.factory import make_pre_post_processors
+
+    from lerobot_depth_wm import DepthLewmConfig, DepthLewmPolicy
+
+    settings = json.loads((REPO / CONFIG_OF_SIZE[size]).read_text())["policy"]
+    settings = {k: v for k, v in settings.items() if k != "type"} | {"device": device, "depth_weight": 0.0, "replinear_rank": 0}
+    cfg = DepthLewmConfig(**settings)
+    cfg.input_features = {"observation.images.rgb": PolicyFeature(FeatureType.VISUAL, (3, size, size))}
+    cfg.output_features = {"action": PolicyFeature(FeatureType.ACTION, (3,))}
+    stats = {"action": {"mean": np.array([0.7, 0.0, 0.0]), "std": np.array([0.1, 0.01, 0.1]),
+                        "min": np.array([0.4, -0.05, -0.2]), "max": np.array([1.0, 0.05, 0.2])}}
+    policy = DepthLewmPolicy(cfg, dataset_stats=stats)
+    pre, post = make_pre_post_processors(cfg, dataset_stats=stats)
+    for part in (policy, pre, post):
+        part.save_pretrained(out)
+    return out
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--frames", type=int, default=100)
+    p.add_argument("--sizes", default="64,224")
+    p.add_argument("--device", default="cpu")
+    args = p.parse_args()
+    from dataset_conversion.sources import synthetic
+    from lerobot_depth_wm.monitor.cli import monitor_source
+
+    print(f"{platform.processor() or platform.machine()}, {torch.get_num_threads()} torch threads, device {args.device}")
+    with tempfile.TemporaryDirectory() as tmp:
+        for size in (int(s) for s in args.sizes.split(",")):
+            logs = synthetic.render("field", Path(tmp) / f"logs{size}", 1, args.frames, size, seed=0)
+            policy = random_policy(size, Path(tmp) / f"policy{size}", args.device)
+            s = monitor_source(str(policy), str(logs), Path(tmp) / f"out{size}", calibrate_seconds=2.0,
+                               device=args.device, log=lambda *_: None)
+            print(f"{size:>4} px: real-time factor {s['real_time_factor']:.1f} "
+                  f"({s['stream_seconds']:.1f} s of 10 Hz stream in {s['wall_seconds']:.1f} s, "
+                  f"{1000 * s['wall_seconds'] / s['n_frames']:.1f} ms/frame)")
+
+
+if __name__ == "__main__":
+    main()
