@@ -56,9 +56,11 @@ evaluate:
 
 # Closed-loop goal reaching in `--env.type=depth_wm_goal` for both variants next to the random, zero and
 # oracle baselines (lerobot_depth_wm/eval/plan_metric.py); the table is appended to the report.
+# A lighter CEM than the policy's (32 samples x 3 iterations) keeps this stage near a minute on 2 cores.
 plan:
   episodes: 10
   env: {domain: field, episode_length: 60}
+  cem: {cem_samples: 32, cem_elites: 4, cem_iterations: 3}
 
 quick:
   output_dir: outputs/demo-quick
