@@ -244,6 +244,8 @@ def configure_plan_parser(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--image-size", type=int, default=None, help="frame size; default: the first policy's (else 64).")
     parser.add_argument("--max-steps", type=int, default=60, help="episode length limit in steps at 10 Hz (default 60).")
     parser.add_argument("--cem-samples", type=int, default=None, help="override the policies' cem_samples (speed).")
+    parser.add_argument("--cem-elites", type=int, default=None,
+                        help="override the policies' cem_elites (default with --cem-samples: an eighth of the samples).")
     parser.add_argument("--cem-iterations", type=int, default=None, help="override the policies' cem_iterations (speed).")
     parser.add_argument("--device", default="cpu", help="torch device of the policies (default cpu).")
     parser.add_argument("--out", default="outputs/plan", help="output folder (default outputs/plan).")
@@ -267,9 +269,10 @@ def run_plan(args: argparse.Namespace) -> int:
     image_size = args.image_size
     if image_size is None:
         image_size = json.loads((Path(next(iter(policies.values()))) / "config.json").read_text())["image_size"] if policies else 64
-    cem = {k: v for k, v in (("cem_samples", args.cem_samples), ("cem_iterations", args.cem_iterations)) if v is not None}
-    if "cem_samples" in cem:
-        cem["cem_elites"] = max(1, cem["cem_samples"] // 10)
+    cem = {k: v for k, v in (("cem_samples", args.cem_samples), ("cem_elites", args.cem_elites),
+                             ("cem_iterations", args.cem_iterations)) if v is not None}
+    if "cem_samples" in cem and "cem_elites" not in cem:
+        cem["cem_elites"] = max(1, cem["cem_samples"] // 8)
     results = evaluate_planning(
         policies, baselines, n_episodes=args.episodes, seed=args.seed, device=args.device, cem_overrides=cem,
         env_kwargs={"domain": args.domain, "image_size": image_size, "episode_length": args.max_steps},
