@@ -20,7 +20,7 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "eval": ("lerobot_depth_wm.eval.cli", "evaluate policies on datasets: VO probe, surprise, rollout, geometry"),
     "compare": ("lerobot_depth_wm.eval.compare", "train variants, export them and evaluate them in one command"),
     "monitor": ("lerobot_depth_wm.monitor.cli", "online surprise over a bag / robolog / dataset stream: threshold, events, timeline"),
-    "plan": ("lerobot_depth_wm.envs.closed_loop", "closed-loop goal reaching: policies vs random / zero / oracle baselines"),
+    "plan": ("lerobot_depth_wm.envs.closed_loop", "closed-loop goal reaching: policies vs random / zero / forward / oracle baselines"),
     "push": ("lerobot_depth_wm.hub", "upload a merged export (or checkpoint, merged on the fly) to the Hub"),
     "pull": ("lerobot_depth_wm.hub", "download a pretrained depth_lewm policy from the Hub"),
 }

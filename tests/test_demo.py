@@ -86,7 +86,7 @@ def test_demo_end_to_end_writes_the_report_with_every_metric_and_plot(tmp_path, 
     assert "| Metric | vanilla | depth_reg |" in report
     # The closed-loop smoke run: every variant and baseline has a row (configs/compare/demo.yaml `plan:`).
     assert "## Closed-loop goal reaching (plan)" in report and "plan (closed loop)" in report
-    for controller in ("vanilla", "depth_reg", "random", "zero", "oracle"):
+    for controller in ("vanilla", "depth_reg", "random", "zero", "forward", "oracle"):
         assert f"| {controller} |" in report, controller
     # Every plot the report links exists, seen from the demo report's folder.
     links = [line.split("](")[1].split(")")[0] for line in report.splitlines() if line.startswith("![")]

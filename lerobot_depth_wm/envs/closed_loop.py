@@ -4,8 +4,8 @@ Every controller drives the same episodes of `depth_wm/GoalReach-v0` (seeds `see
 `--seed 1000` these are the episodes `lerobot-eval --env.type=depth_wm_goal --eval.batch_size=1` runs).
 A policy sees exactly what lerobot-eval gives it: LeRobot's `preprocess_observation`, the policy's saved
 pre/post processors, `select_action` once per step, `reset()` at every episode start. Baselines:
-`random` (uniform in the action space), `zero` (stand still), `oracle` (steers on the TRUE goal pose: the
-upper bound). Per controller: success rate, final position / heading error, steps, and planning time per
+`random` (uniform in the action space), `zero` (stand still), `forward` (straight ahead at 0.7 m/s: what
+blind driving along the row achieves), `oracle` (steers on the TRUE goal pose: the upper bound). Per controller: success rate, final position / heading error, steps, and planning time per
 step, each with a 95 % episode-bootstrap interval.
 """
 
@@ -28,7 +28,8 @@ from lerobot_depth_wm.errors import ConfigError
 from lerobot_depth_wm.eval.stats import mean_estimate
 from lerobot_depth_wm.json_default import json_default
 
-BASELINES = ("random", "zero", "oracle")
+BASELINES = ("random", "zero", "forward", "oracle")
+FORWARD_SPEED = 0.7  # m/s: the middle of the field episodes' 0.5-0.9 m/s
 ORACLE_GAIN = 1.5  # 1/s: the oracle commands velocity = gain x (pose error in the base frame), clipped
 METRICS = ("success", "final_position_error_m", "final_heading_error_rad", "steps", "plan_ms_per_step")
 
@@ -55,6 +56,16 @@ class ZeroController:
 
     def act(self, observation: dict, info: dict) -> np.ndarray:
         return np.zeros(3, dtype=np.float32)
+
+
+class ForwardController:
+    """Drive straight ahead at the field robot's typical speed: what reaching a goal ahead costs without looking."""
+
+    def reset(self) -> None:
+        pass
+
+    def act(self, observation: dict, info: dict) -> np.ndarray:
+        return np.array([FORWARD_SPEED, 0.0, 0.0], dtype=np.float32)
 
 
 class OracleController:
@@ -188,7 +199,7 @@ def evaluate_planning(
             )
         controllers[name] = controller
     controllers.update({b: {"random": lambda: RandomController(seed), "zero": ZeroController,
-                            "oracle": OracleController}[b]() for b in baselines})
+                            "forward": ForwardController, "oracle": OracleController}[b]() for b in baselines})
     out = {"settings": {"episodes": n_episodes, "seed": seed, "env": asdict(env_cfg) | {"type": env_cfg.type},
                         "cem_overrides": cem_overrides or {}, "device": device},
            "controllers": {}, "episodes": {}}
@@ -232,7 +243,7 @@ def write_results(results: dict, out_dir: Path) -> None:
 def configure_plan_parser(parser: argparse.ArgumentParser) -> None:
     parser.description = (
         "Closed-loop goal reaching in the built-in scenes (the environment `lerobot-eval --env.type=depth_wm_goal` "
-        "runs): every policy plans toward the goal image with CEM, next to random, zero and oracle baselines on "
+        "runs): every policy plans toward the goal image with CEM, next to random, zero, forward and oracle baselines on "
         "the same episodes. Writes results.json and report.md."
     )
     parser.add_argument("--policy", action="append", default=[], metavar="NAME=PATH",

@@ -92,6 +92,8 @@ class GoalReachEnv(gym.Env):
             "agent_pos": spaces.Box(-np.inf, np.inf, (7,), dtype=np.float32),
         })
         self.action_space = spaces.Box(ACTION_LOW, ACTION_HIGH, dtype=np.float32)
+        # LeRobot reads both from every sub-env (a missing one shuts an AsyncVectorEnv worker down).
+        self.task = "goal_reach"
         self.task_description = f"reach the goal pose shown in the goal image ({domain})"
         self._render_view = None
 

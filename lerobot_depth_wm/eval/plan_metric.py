@@ -1,12 +1,12 @@
 """The `plan` metric of `depth-wm compare`: closed-loop goal reaching for every exported variant.
 
 Each variant plans toward goal images in `--env.type=depth_wm_goal` (lerobot_depth_wm/envs/) next to the
-random, zero and oracle baselines, on the same episodes (lerobot_depth_wm.envs.closed_loop). Optional
+random, zero, forward and oracle baselines, on the same episodes (lerobot_depth_wm.envs.closed_loop). Optional
 block of a compare config:
     plan:
       episodes: 20                     # per controller
       seed: 1000                       # first episode's seed (lerobot-eval's default)
-      baselines: [random, zero, oracle]
+      baselines: [random, zero, forward, oracle]
       env: {domain: field, episode_length: 60}        # any DepthWMGoalEnv field
       cem: {cem_samples: 64, cem_iterations: 5}       # optional planner overrides (speed)
 Writes `<eval dir>/plan/{results.json, report.md}` and appends the table to `<eval dir>/report.md` (the eval
