@@ -622,32 +622,28 @@ def _render_offroad_episode(out: Path, ep: int, settings: RenderSettings) -> Non
 def view_renderer(domain: str, seed: int, image_size: int, clear_path_xy: np.ndarray | None = None):
     """A renderer of single views of one `domain` scene: base pose (7,) FLU -> (rgb (S, S, 3) uint8, depth (S, S) m).
 
-    The scene, sun and camera are those of the rendered episodes (field: camera FIELD_CAMERA on the base;
-    offroad: the base pose is the camera pose lifted to OFFROAD_CAMERA_Z and pitched OFFROAD_PITCH down),
-    drawn from `seed`. Offroad objects keep clear of `clear_path_xy` ((P, 2) world points, default the
-    origin). Depth is the true z-depth (inf for sky); RGB carries the episodes' sensor noise.
+    The scene, look, sun and camera mount are those of the rendered episodes (FIELD_CAMERA on the base for
+    field and field_dusk, OFFROAD_CAMERA for offroad), drawn from `seed`. Offroad objects keep clear of
+    `clear_path_xy` ((P, 2) world points, default the origin). Depth is the true z-depth (inf for sky); RGB
+    carries the episodes' sensor noise.
     """
     if domain not in DOMAINS:
         raise ConversionError(f"domain {domain!r}: choose one of {DOMAINS}.")
     rng = np.random.default_rng([seed, 0, 3])
+    look = LOOKS[domain]
     rays = _camera_rays(image_size)
-    sun_el, sun_az = rng.uniform(0.5, 1.1), rng.uniform(0, 2 * np.pi)
-    sun = np.array([math.cos(sun_el) * math.cos(sun_az), math.cos(sun_el) * math.sin(sun_az), math.sin(sun_el)])
-    noise = np.random.default_rng([seed, 0, 4])
-    if domain == "field":
-        cx, cy, cz, pitch = FIELD_CAMERA
-        T_bc = np.concatenate([[cx, cy, cz], quat_from_euler(0.0, pitch, 0.0)])
-        draw = lambda base: _render_field(compose(base, T_bc), rays, sun, seed, image_size)  # noqa: E731
-    else:
+    sun = _sun(rng, look)
+    noise_rng = np.random.default_rng([seed, 0, 4])
+    if domain == "offroad":
         path = np.zeros((1, 2)) if clear_path_xy is None else np.asarray(clear_path_xy, dtype=np.float64)
         scene = _offroad_scene(rng, path)
-        T_bc = np.concatenate([[0.0, 0.0, OFFROAD_CAMERA_Z], quat_from_euler(0.0, OFFROAD_PITCH, 0.0)])
-        draw = lambda base: _render_offroad(compose(base, T_bc), rays, sun, scene, seed, image_size)  # noqa: E731
+        draw = lambda base: _render_offroad(compose(base, OFFROAD_CAMERA), rays, sun, scene, look, seed, image_size)  # noqa: E731
+    else:
+        draw = lambda base: _render_field(compose(base, FIELD_CAMERA), rays, sun, look, seed, image_size)  # noqa: E731
 
     def render_view(base_pose: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         colour, depth = draw(np.asarray(base_pose, dtype=np.float64))
-        rgb = np.clip(colour + noise.normal(0, 0.01, colour.shape), 0, 1)
-        return (rgb * 255).astype(np.uint8), depth.astype(np.float32)
+        return _frame_noise(noise_rng, colour), np.asarray(depth, dtype=np.float32)
 
     return render_view
 

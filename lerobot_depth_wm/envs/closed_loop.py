@@ -251,7 +251,7 @@ def configure_plan_parser(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--baselines", default=",".join(BASELINES), help=f"comma-separated subset of {BASELINES} ('' for none).")
     parser.add_argument("--episodes", type=int, default=20, help="episodes per controller (default 20).")
     parser.add_argument("--seed", type=int, default=1000, help="seed of the first episode (lerobot-eval's default 1000).")
-    parser.add_argument("--domain", default="field", choices=["field", "offroad"], help="scene domain (default field).")
+    parser.add_argument("--domain", default="field", choices=["field", "field_dusk", "offroad"], help="scene domain (default field).")
     parser.add_argument("--image-size", type=int, default=None, help="frame size; default: the first policy's (else 64).")
     parser.add_argument("--max-steps", type=int, default=60, help="episode length limit in steps at 10 Hz (default 60).")
     parser.add_argument("--cem-samples", type=int, default=None, help="override the policies' cem_samples (speed).")

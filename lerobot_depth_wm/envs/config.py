@@ -23,7 +23,7 @@ class DepthWMGoalEnv(EnvConfig):
     """Reach a goal pose shown as an image in the built-in scenes (lerobot_depth_wm/envs/goal_reach.py).
 
     Args:
-        domain: "field" (crop rows, the demo's training domain) or "offroad".
+        domain: "field" (crop rows, the demo's training domain), "field_dusk" or "offroad".
         image_size: Frame size in px; must equal the policy's image_size.
         episode_length: max_episode_steps (at fps 10: seconds x 10).
         goal_distance_min_m / goal_distance_max_m: Distance of the goal from the start.

@@ -1,7 +1,8 @@
 """`GoalReachEnv`: drive a base to a goal pose in the built-in procedural world, seeing only images.
 
 The scenes and camera are those of `depth-wm convert synthetic` (dataset_conversion.sources.synthetic:
-`field` crop rows seen from a camera 0.8 m high pitched 35 degrees down; `offroad` rocks, mounds and trees),
+`field` crop rows seen from a camera 0.8 m high pitched 35 degrees down, `field_dusk` the same at dusk,
+`offroad` rocks, mounds and trees),
 rendered at `image_size` px. State = planar base pose (x, y, yaw). An action is `v_forward v_left yaw_rate`
 (REP-103: m/s, m/s, rad/s, base frame) held for dt = 1 / fps; the pose advances by the inverse of the
 converter's `planar_actions`: p' = p + R(yaw) [v_forward, v_left] dt, yaw' = yaw + yaw_rate dt, so the
@@ -30,7 +31,7 @@ from dataset_conversion.sources.synthetic import FPS, ROW_SPACING, view_renderer
 # and turn; actions outside are clipped.
 ACTION_LOW = np.array([-1.0, -0.5, -1.0], dtype=np.float32)
 ACTION_HIGH = np.array([1.5, 0.5, 1.0], dtype=np.float32)
-DOMAINS = ("field", "offroad")
+DOMAINS = ("field", "field_dusk", "offroad")
 
 
 def planar_pose7(x: float, y: float, yaw: float) -> np.ndarray:
@@ -55,7 +56,7 @@ class GoalReachEnv(gym.Env):
     """Reach a goal pose shown as an image (see the module docstring for the task and its conventions).
 
     Args:
-        domain: "field" or "offroad" scenes.
+        domain: "field", "field_dusk" or "offroad" scenes.
         image_size: Square frame size in px (the policy's image_size).
         fps: Control rate; dt = 1 / fps (the datasets' 10 Hz).
         goal_distance_m: (min, max) straight-line distance of the goal from the start.
