@@ -54,6 +54,14 @@ evaluate:
     rollout: {horizons: [10, 20]}
     surprise: {teleport_min_gap: 20, max_clips: 1000}
 
+# Closed-loop goal reaching in `--env.type=depth_wm_goal` for both variants next to the random, zero and
+# oracle baselines (lerobot_depth_wm/eval/plan_metric.py); the table is appended to the report.
+# A lighter CEM than the policy's (32 samples x 3 iterations) keeps this stage near a minute on 2 cores.
+plan:
+  episodes: 10
+  env: {domain: field, episode_length: 60}
+  cem: {cem_samples: 32, cem_elites: 4, cem_iterations: 3}
+
 quick:
   output_dir: outputs/demo-quick
   datasets:
@@ -72,3 +80,6 @@ quick:
     options:
       rollout: {horizons: [5, 10]}
       surprise: {teleport_min_gap: 10, max_clips: 200}
+  plan:
+    episodes: 2
+    env: {domain: field, episode_length: 15}

@@ -618,6 +618,36 @@ def _render_offroad_episode(out: Path, ep: int, settings: RenderSettings) -> Non
     tartanground.write_trajectory(traj, tartanground.DEFAULT_CAMERA, rgbs, depths, ned_to_flu(cam_flu))
 
 
+# ----------------------------------------------------------------------------------------------- one view
+def view_renderer(domain: str, seed: int, image_size: int, clear_path_xy: np.ndarray | None = None):
+    """A renderer of single views of one `domain` scene: base pose (7,) FLU -> (rgb (S, S, 3) uint8, depth (S, S) m).
+
+    The scene, look, sun and camera mount are those of the rendered episodes (FIELD_CAMERA on the base for
+    field and field_dusk, OFFROAD_CAMERA for offroad), drawn from `seed`. Offroad objects keep clear of
+    `clear_path_xy` ((P, 2) world points, default the origin). Depth is the true z-depth (inf for sky); RGB
+    carries the episodes' sensor noise.
+    """
+    if domain not in DOMAINS:
+        raise ConversionError(f"domain {domain!r}: choose one of {DOMAINS}.")
+    rng = np.random.default_rng([seed, 0, 3])
+    look = LOOKS[domain]
+    rays = _camera_rays(image_size)
+    sun = _sun(rng, look)
+    noise_rng = np.random.default_rng([seed, 0, 4])
+    if domain == "offroad":
+        path = np.zeros((1, 2)) if clear_path_xy is None else np.asarray(clear_path_xy, dtype=np.float64)
+        scene = _offroad_scene(rng, path)
+        draw = lambda base: _render_offroad(compose(base, OFFROAD_CAMERA), rays, sun, scene, look, seed, image_size)  # noqa: E731
+    else:
+        draw = lambda base: _render_field(compose(base, FIELD_CAMERA), rays, sun, look, seed, image_size)  # noqa: E731
+
+    def render_view(base_pose: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        colour, depth = draw(np.asarray(base_pose, dtype=np.float64))
+        return _frame_noise(noise_rng, colour), np.asarray(depth, dtype=np.float32)
+
+    return render_view
+
+
 # ----------------------------------------------------------------------------------------------- API
 def render(
     domain: str = "field",
