@@ -26,6 +26,7 @@ ENCODER_TYPES = ("vit", "dinov2")
 DEPTH_UNITS = ("mm", "m")
 DEPTH_POLARITIES = ("near_dark", "near_bright")
 DTYPES = ("auto", "float32", "bfloat16")
+TEACHER_DTYPES = DTYPES
 
 
 @LRSchedulerConfig.register_subclass("lewm_cosine")
@@ -116,6 +117,10 @@ class DepthLewmConfig(PreTrainedConfig):
         depth_unit: Unit LeRobot hands depth maps in: "mm" (LeRobot's default `depth_output_unit`) or "m"
             (when training with `--dataset.depth_output_unit=m`).
         depth_polarity: "near_dark" (paper: near = 0 = black, far or invalid = 1 = white) or "near_bright".
+        teacher_dtype: Precision of the stop-gradient teacher pass (it runs in inference mode): "auto" =
+            bfloat16 autocast on CUDA and on CPUs with AMX, float32 elsewhere (bf16 matmuls are slow there);
+            "bfloat16"; or "float32" (the exact teacher, also under a bf16 `dtype`). The loss differs from
+            the float32 teacher's by bf16 rounding only (a test pins it); not in the paper, a speed choice.
         replinear_rank: Rank of the training-only low-rank branch on every predictor MLP up/down
             projection (16; 0 = plain linears, the vanilla and the exported architecture).
         replinear_scale: s in y = W x + b + s * B(A x) (1.0).
@@ -176,6 +181,7 @@ class DepthLewmConfig(PreTrainedConfig):
     depth_cutoff_m: float = 1.0
     depth_unit: str = "mm"
     depth_polarity: str = "near_dark"
+    teacher_dtype: str = "auto"
     replinear_rank: int = 16
     replinear_scale: float = 1.0
 
@@ -269,6 +275,7 @@ class DepthLewmConfig(PreTrainedConfig):
             ("depth_unit", DEPTH_UNITS),
             ("depth_polarity", DEPTH_POLARITIES),
             ("dtype", DTYPES),
+            ("teacher_dtype", TEACHER_DTYPES),
         ):
             if getattr(self, name) not in allowed:
                 raise ConfigError(f"`{name}` must be one of {allowed}. Got {name}={getattr(self, name)!r}.")

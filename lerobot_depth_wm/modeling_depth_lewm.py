@@ -33,6 +33,7 @@ from lerobot_depth_wm.configuration_depth_lewm import DepthLewmConfig
 from lerobot_depth_wm.errors import BatchError, CheckpointError
 from lerobot_depth_wm.losses import SIGReg, depth_alignment_loss, prediction_loss
 from lerobot_depth_wm.model.replinear import is_branch_key
+from lerobot_depth_wm.model.teacher import encode_teacher, teacher_autocast_dtype
 from lerobot_depth_wm.model.teacher_view import grayscale_view
 from lerobot_depth_wm.model.world_model import LeWorldModel
 from lerobot_depth_wm.planning import cem_plan
@@ -157,8 +158,10 @@ class DepthLewmPolicy(PreTrainedPolicy):
 
         if cfg.depth_weight > 0:
             teacher, teacher_valid = self._teacher_view(batch, rgb, frame_valid)  # (B, T, 3, H, W), (B, T)
-            with torch.no_grad():  # teacher branch: stop-gradient, BatchNorm running stats untouched
-                z_teacher = self.model.encode(teacher, update_stats=False, mask=teacher_valid)
+            # Teacher branch: stop-gradient, BatchNorm running stats untouched, inference mode (bf16 where fast).
+            z_teacher = encode_teacher(
+                self.model.encode, teacher, teacher_valid, teacher_autocast_dtype(cfg.teacher_dtype, rgb.device), z.dtype
+            )
             teacher_loss = depth_alignment_loss(z, z_teacher, teacher_valid)
             loss = loss + cfg.depth_weight * teacher_loss
             terms[f"{cfg.aux_teacher}_loss"] = teacher_loss

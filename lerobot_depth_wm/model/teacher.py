@@ -1,0 +1,58 @@
+"""The stop-gradient teacher pass: teacher images through the same encoder + projector, as cheaply as possible.
+
+The teacher latents enter the loss only as detached targets, so their forward pass needs no autograd graph
+and no float32: it runs under `torch.inference_mode` and, where the hardware has fast bfloat16 matmuls
+(CUDA, CPUs with AMX tiles), under bfloat16 autocast. The teacher costs a third of the student's
+forward + backward in float32; in bfloat16 inference mode it costs about a tenth (benchmarks/RESULTS.md).
+The result is cast back to the student's dtype, outside inference mode, so the loss can use it.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from functools import cache
+from pathlib import Path
+
+import torch
+from torch import Tensor
+
+
+
+@cache
+def cpu_has_amx() -> bool:
+    """Whether this CPU has AMX bf16 tiles (bf16 matmuls several times faster than fp32); Linux only."""
+    try:
+        return "amx_bf16" in Path("/proc/cpuinfo").read_text()
+    except OSError:
+        return False
+
+
+def teacher_autocast_dtype(setting: str, device: torch.device) -> torch.dtype | None:
+    """The autocast dtype of the teacher pass for `teacher_dtype` = setting on `device` (None = float32).
+
+    "auto" picks bfloat16 on CUDA and on AMX CPUs; on other CPUs PyTorch's bf16 matmuls are ~10x slower
+    than fp32 ones (benchmarks/RESULTS.md), so it stays float32 there.
+    """
+    if setting == "float32":
+        return None
+    if setting == "bfloat16":
+        return torch.bfloat16
+    fast_bf16 = device.type == "cuda" or (device.type == "cpu" and cpu_has_amx())
+    return torch.bfloat16 if fast_bf16 else None
+
+
+def encode_teacher(
+    encode: Callable[..., Tensor], images: Tensor, mask: Tensor | None, dtype: torch.dtype | None, out_dtype: torch.dtype
+) -> Tensor:
+    """(B, T, 3, H, W) teacher images -> (B, T, D) detached latents in `out_dtype`.
+
+    Args:
+        encode: The world model's `encode(images, update_stats=..., mask=...)` (the SAME encoder as the student).
+        images: Teacher images (depth as grayscale RGB, or any other teacher view), float in [0, 1].
+        mask: (B, T) real frames (BatchNorm batch statistics); running statistics stay the student's.
+        dtype: Autocast dtype (`teacher_autocast_dtype`), None for float32.
+        out_dtype: dtype of the returned latents (the student's).
+    """
+    with torch.inference_mode(), torch.autocast(images.device.type, dtype=dtype or torch.float32, enabled=dtype is not None):
+        z = encode(images, update_stats=False, mask=mask)  # (B, T, D), an inference tensor
+    return z.to(out_dtype).clone()  # clone outside inference mode: a normal tensor the loss may save
