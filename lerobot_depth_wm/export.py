@@ -46,8 +46,10 @@ def resolve_pretrained_dir(path: Path) -> Path:
     )
 
 
-def export_checkpoint(checkpoint_dir: Path, out_dir: Path, overwrite: bool = False) -> Path:
-    """Merge `checkpoint_dir` into `out_dir` (written atomically: nothing half-written on failure)."""
+def export_checkpoint(checkpoint_dir: Path, out_dir: Path, overwrite: bool = False, onnx: bool = False) -> Path:
+    """Merge `checkpoint_dir` into `out_dir` (written atomically: nothing half-written on failure).
+
+    `onnx` also writes the RGB-only frame step as `model.onnx` (lerobot_depth_wm/onnx_export.py)."""
     source = resolve_pretrained_dir(Path(checkpoint_dir))
     out_dir = Path(out_dir)
     if out_dir.exists() and not overwrite:
@@ -61,6 +63,10 @@ def export_checkpoint(checkpoint_dir: Path, out_dir: Path, overwrite: bool = Fal
         for pattern in PROCESSOR_PATTERNS:
             for file in sorted(source.glob(pattern)):
                 shutil.copy2(file, staging / file.name)
+        if onnx:
+            from lerobot_depth_wm.onnx_export import ONNX_NAME, export_onnx
+
+            export_onnx(merged, staging / ONNX_NAME)
         if out_dir.exists():
             shutil.rmtree(out_dir)
         staging.rename(out_dir)
@@ -86,9 +92,15 @@ def configure_export_parser(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("out_dir", type=Path, help="folder to write (must not exist unless --overwrite)")
     parser.add_argument("--overwrite", action="store_true", help="replace OUT_DIR if it exists")
+    parser.add_argument(
+        "--onnx",
+        action="store_true",
+        help="also write OUT_DIR/model.onnx: the RGB-only frame step (encode the newest frame, predict the next "
+        "latent) for ONNX Runtime; needs the onnx extra",
+    )
 
 
 def run_export(args: argparse.Namespace) -> int:
-    out = export_checkpoint(args.checkpoint_dir, args.out_dir, overwrite=args.overwrite)
+    out = export_checkpoint(args.checkpoint_dir, args.out_dir, overwrite=args.overwrite, onnx=args.onnx)
     print(f"Exported merged policy to {out}")
     return 0
