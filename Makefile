@@ -1,5 +1,5 @@
 # The README's two commands. Each sets everything up first (idempotent, cached), then runs.
-.PHONY: setup demo demo-quick test test-quick bench
+.PHONY: setup demo demo-quick test test-quick bench bench-cpu bench-gpu
 
 setup:
 	@bash scripts/setup.sh
@@ -18,3 +18,9 @@ test-quick: setup    ## skip end-to-end cases marked slow
 
 bench: setup
 	.venv/bin/python benchmarks/bench_train.py
+
+bench-cpu: setup     ## the performance targets on this CPU, then the loader (~15 min on 2 cores)
+	cd benchmarks && ../.venv/bin/python bench_targets.py && ../.venv/bin/python bench_loader.py
+
+bench-gpu: setup     ## the same on a CUDA GPU (224 px bf16 batch 128, MFU, CEM, merged vs vanilla; < 5 min on an H100)
+	cd benchmarks && ../.venv/bin/python bench_targets.py --device cuda && ../.venv/bin/python bench_loader.py --items 100

@@ -1,0 +1,217 @@
+"""The performance targets, measured side by side in one process: every variant of a comparison runs in
+the same round, rounds repeat, and each figure is the best round (the least disturbed by other jobs on a
+shared machine; the median is printed too).
+
+  1. depth teacher   training samples/s of depth_reg (bf16 inference-mode teacher, `teacher_dtype=auto`)
+                     and of depth_reg with the float32 teacher (the previous code path) vs vanilla
+  2. training step   samples/s at 224 px, fp32 and bf16 autocast, vs the LeWM reference figures
+                     recorded on this machine type (REFERENCE below)
+  4. deployment      RGB-only encode + predict of one frame, batch 1: PyTorch eager vs ONNX Runtime
+                     (the `depth-wm export --onnx` graph), merged vs vanilla predictor
+  5. planning        CEM latency, cem_samples x cem_iterations x cem_horizon of the config
+
+    python benchmarks/bench_targets.py                  # CPU: 224 px batch 8 and 64 px batch 32 (~10 min)
+    python benchmarks/bench_targets.py --device cuda    # GPU: 224 px bf16 batch 128, with MFU (~3 min)
+
+The loader (target 3) has its own script: benchmarks/bench_loader.py.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import platform
+import statistics
+import tempfile
+import time
+from pathlib import Path
+
+import torch
+from torch.utils.flop_counter import FlopCounterMode
+
+from bench_train import has_amx, load_config, synthetic_batch, sync
+
+from lerobot_depth_wm import DepthLewmPolicy
+from lerobot_depth_wm.export import merge_policy
+from lerobot_depth_wm.onnx_export import FrameStep, example_inputs, export_onnx
+from lerobot_depth_wm.planning import cem_plan
+
+# The LeWM reference's public code (HF ViT encoder, ARPredictor, SIGReg; 18.03M parameters), measured on
+# this project's 2-core Intel Xeon (AMX), torch 2.11, 2 threads: training samples/s and one-frame latency.
+REFERENCE = {
+    ("depth_lewm_paper", "fp32"): 3.65, ("depth_lewm_paper", "bf16"): 4.58, ("depth_lewm_cpu", "fp32"): 17.9,
+    "frame_ms_fp32": 36.5, "frame_ms_bf16": 113.0,
+}
+GPU_PEAK_BF16_TFLOPS = {"H100": 989.0, "H200": 989.0, "A100": 312.0}  # dense, from the vendors' data sheets
+
+
+def rounds(fns: dict, n: int, device: str) -> dict[str, tuple[float, float]]:
+    """Run every fn once per round, `n` rounds (after one warm-up round); (best, median) seconds per fn."""
+    for fn in fns.values():
+        fn()
+    times = {k: [] for k in fns}
+    for _ in range(n):
+        for k, fn in fns.items():
+            sync(device)
+            t0 = time.perf_counter()
+            fn()
+            sync(device)
+            times[k].append(time.perf_counter() - t0)
+    return {k: (min(v), statistics.median(v)) for k, v in times.items()}
+
+
+def train_step_fn(cfg, batch_size: int, device: str, bf16: bool):
+    policy = DepthLewmPolicy(cfg).to(device).train()
+    opt = torch.optim.AdamW(policy.get_optim_params(), lr=cfg.optimizer_lr)
+    batch = synthetic_batch(cfg, batch_size, device)
+
+    def step():
+        with torch.autocast(torch.device(device).type, dtype=torch.bfloat16, enabled=bf16):
+            loss, _ = policy.forward(batch)
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(policy.parameters(), cfg.optimizer_grad_clip_norm)
+        opt.step()
+        opt.zero_grad(set_to_none=True)
+
+    return step
+
+
+def step_flops(cfg, batch_size: int, device: str) -> float:
+    """FLOPs of one training step (forward + backward, matmuls and attention), counted by PyTorch."""
+    step = train_step_fn(cfg, batch_size, device, bf16=False)
+    with FlopCounterMode(display=False) as counter:
+        step()
+    return float(counter.get_total_flops())
+
+
+def bench_training(name: str, batch_size: int, device: str, precisions: list[str], n: int) -> None:
+    base = load_config(name, device)
+    variants = {
+        "vanilla": dataclasses.replace(base, depth_weight=0.0, replinear_rank=0),
+        "depth_reg": base,  # teacher_dtype=auto
+        "depth_reg, fp32 teacher": dataclasses.replace(base, teacher_dtype="float32"),
+    }
+    print(f"\n[{name}] {base.image_size} px, patch {base.patch_size}, batch {batch_size}, {n} rounds")
+    for precision in precisions:
+        fns = {k: train_step_fn(cfg, batch_size, device, precision == "bf16") for k, cfg in variants.items()}
+        res = rounds(fns, n, device)
+        rate = {k: batch_size / best for k, (best, _) in res.items()}
+        for k, (best, med) in res.items():
+            print(f"  train {precision:4s} {k:24s} {rate[k]:8.2f} samples/s (median {batch_size / med:.2f})")
+        print(
+            f"  -> target 1 ({precision}): depth_reg / vanilla = {rate['depth_reg'] / rate['vanilla']:.2f}x "
+            f"(fp32 teacher: {rate['depth_reg, fp32 teacher'] / rate['vanilla']:.2f}x; target >= 0.90x)"
+        )
+        ref = REFERENCE.get((name, precision)) if device == "cpu" else None
+        if ref:
+            print(f"  -> target 2 ({precision}): vanilla / LeWM reference {ref} = {rate['vanilla'] / ref:.2f}x, "
+                  f"depth_reg / reference = {rate['depth_reg'] / ref:.2f}x")
+        if device.startswith("cuda") and precision == "bf16":
+            flops = step_flops(variants["vanilla"], batch_size, device)
+            peak = next((v for k, v in GPU_PEAK_BF16_TFLOPS.items() if k in torch.cuda.get_device_name()), None)
+            achieved = flops * rate["vanilla"] / batch_size / 1e12
+            mfu = f"{achieved / peak:.1%} of {peak:.0f} TFLOP/s" if peak else "peak unknown for this GPU"
+            print(f"  -> MFU (vanilla, bf16): {achieved:.1f} TFLOP/s = {mfu}")
+
+
+@torch.no_grad()
+def bench_deployment(name: str, device: str, n: int) -> None:
+    cfg = load_config(name, device)
+    policy = DepthLewmPolicy(cfg).eval()
+    for pname, p in policy.named_parameters():  # trained-looking branches and gates (zero at init)
+        if pname.endswith("branch_b") or "adaLN_modulation" in pname:
+            p.normal_(std=0.02)
+    merged = merge_policy(policy).to(device)
+    vanilla = DepthLewmPolicy(dataclasses.replace(cfg, replinear_rank=0)).to(device).eval()
+    x = [t.to(device) for t in example_inputs(cfg, 1)]
+    fns = {"pytorch fp32": lambda: FrameStep(merged.model)(*x)}
+    fns["pytorch bf16 autocast"] = lambda: _autocast(device, FrameStep(merged.model), x)
+    if device == "cpu":
+        try:
+            import onnxruntime as ort
+        except ImportError:
+            print("  (onnxruntime not installed: pip install '.[onnx]' to measure the ONNX Runtime path)")
+        else:
+            with tempfile.TemporaryDirectory() as tmp:
+                path = export_onnx(merged, Path(tmp) / "model.onnx")
+                options = ort.SessionOptions()
+                options.intra_op_num_threads = torch.get_num_threads()
+                session = ort.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
+            feeds = dict(zip(("image", "past_latents", "action_blocks"), (t.numpy() for t in x), strict=True))
+            fns["onnxruntime fp32"] = lambda: session.run(None, feeds)
+    res = rounds(fns, n, device)
+    print(f"\n[{name}] encode + predict one {cfg.image_size}-px frame, batch 1, {n} rounds")
+    for k, (best, med) in res.items():
+        print(f"  {k:24s} {best * 1e3:8.1f} ms (median {med * 1e3:.1f})")
+    if name == "depth_lewm_paper" and device == "cpu":
+        best = min(b for b, _ in res.values())
+        print(f"  -> target 4: best {best * 1e3:.1f} ms (target <= 10 ms; LeWM reference {REFERENCE['frame_ms_fp32']} ms fp32)")
+    latents = torch.randn(16, cfg.history_size, cfg.embed_dim, device=device)
+    blocks = torch.randn(16, cfg.history_size, cfg.frameskip * cfg.action_dim, device=device)
+    pred = rounds({k: (lambda m=m: m.predict(latents, blocks)) for k, m in
+                   (("unmerged", policy.to(device)), ("merged", merged), ("vanilla", vanilla))}, n * 3, device)
+    print(f"  predictor batch 16: unmerged {pred['unmerged'][0] * 1e3:.2f} ms, merged {pred['merged'][0] * 1e3:.2f} ms, "
+          f"vanilla {pred['vanilla'][0] * 1e3:.2f} ms; merged/vanilla = {pred['merged'][0] / pred['vanilla'][0]:.2f}x")
+
+
+def _autocast(device, module, x):
+    with torch.autocast(torch.device(device).type, dtype=torch.bfloat16):
+        return module(*x)
+
+
+@torch.no_grad()
+def bench_planning(name: str, device: str, n: int) -> None:
+    cfg = load_config(name, device)
+    merged = merge_policy(DepthLewmPolicy(cfg).eval()).to(device)
+    N, D, fA = cfg.history_size, cfg.embed_dim, cfg.frameskip * cfg.action_dim
+    history, past, goal = (torch.randn(1, N, D, device=device), torch.randn(1, N - 1, fA, device=device),
+                           torch.randn(1, D, device=device))
+
+    def plan(bf16: bool):
+        with torch.autocast(torch.device(device).type, dtype=torch.bfloat16, enabled=bf16):
+            cem_plan(merged.model.predict, history, past, goal, horizon=cfg.cem_horizon, num_samples=cfg.cem_samples,
+                     num_elites=cfg.cem_elites, num_iterations=cfg.cem_iterations, init_std=cfg.cem_init_std,
+                     max_context=N)
+
+    fns = {"fp32": lambda: plan(False)}
+    if device.startswith("cuda") or has_amx():
+        fns["bf16 autocast"] = lambda: plan(True)
+    res = rounds(fns, n, device)
+    print(f"\n[{name}] CEM {cfg.cem_samples} samples x {cfg.cem_iterations} iterations x horizon {cfg.cem_horizon}, "
+          f"batched over samples, {n} rounds")
+    for k, (best, med) in res.items():
+        print(f"  select_action plan {k:14s} {best:8.3f} s (median {med:.3f})")
+    print(f"  -> target 5: {min(b for b, _ in res.values()):.3f} s (target <= 15 s on CPU, <= 0.1 s on GPU)")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--device", default="cpu", help="cpu or cuda (default: cpu)")
+    parser.add_argument("--rounds", type=int, default=None, help="timed rounds per comparison (default: 3 on CPU, 10 on GPU)")
+    parser.add_argument("--threads", type=int, default=None, help="torch CPU threads (default: torch's choice)")
+    parser.add_argument("--only", nargs="+", choices=("train", "deploy", "plan"), default=["train", "deploy", "plan"],
+                        help="which targets to measure (default: all)")
+    args = parser.parse_args()
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    gpu = args.device.startswith("cuda")
+    n = args.rounds or (10 if gpu else 3)
+    torch.manual_seed(0)
+    where = torch.cuda.get_device_name() if gpu else (
+        f"{platform.processor() or platform.machine()}, torch CPU capability {torch.backends.cpu.get_cpu_capability()}, "
+        f"AMX {'yes' if has_amx() else 'no'}")
+    print(f"device={args.device} ({where}) threads={torch.get_num_threads()} torch {torch.__version__}")
+    if "train" in args.only:
+        if gpu:
+            bench_training("depth_lewm_paper", 128, args.device, ["bf16"], n)
+        else:
+            bench_training("depth_lewm_paper", 8, args.device, ["fp32", "bf16"], n)
+            bench_training("depth_lewm_cpu", 32, args.device, ["fp32"], n)
+    if "deploy" in args.only:
+        bench_deployment("depth_lewm_paper", args.device, n * 5)
+    if "plan" in args.only:
+        bench_planning("depth_lewm_paper", args.device, n)
+
+
+if __name__ == "__main__":
+    main()
