@@ -160,7 +160,7 @@ class DepthLewmPolicy(PreTrainedPolicy):
             teacher, teacher_valid = self._teacher_view(batch, rgb, frame_valid)  # (B, T, 3, H, W), (B, T)
             # Teacher branch: stop-gradient, BatchNorm running stats untouched, inference mode (bf16 where fast).
             z_teacher = encode_teacher(
-                self.model.encode, teacher, teacher_valid, teacher_autocast_dtype(cfg.teacher_dtype, rgb.device), z.dtype
+                self.model, teacher, teacher_valid, teacher_autocast_dtype(cfg.teacher_dtype, rgb.device), z.dtype
             )
             teacher_loss = depth_alignment_loss(z, z_teacher, teacher_valid)
             loss = loss + cfg.depth_weight * teacher_loss

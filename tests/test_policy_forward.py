@@ -226,21 +226,23 @@ def test_grayscale_teacher_trains_without_depth_and_is_the_frames_luma(tiny_rgb,
 def test_bf16_teacher_gives_the_float32_teachers_loss_within_bf16_rounding(tiny_rgbd, policy_kit):
     from lerobot_depth_wm.model.teacher import teacher_autocast_dtype
 
+    torch.manual_seed(0)  # the size of the rounding effect depends on the weights: fix them
     kit = policy_kit(tiny_rgbd, teacher_dtype="float32")
     policy = kit.policy.train()
     batch = kit.batch([0, 3, 5, 20])
     cpu = torch.device("cpu")
     assert teacher_autocast_dtype("float32", cpu) is None and teacher_autocast_dtype("bfloat16", cpu) is torch.bfloat16
-    teacher_outputs = []
-    handle = policy.model.projector.register_forward_hook(lambda m, args, out: teacher_outputs.append(out))
+    last_mlp = []  # outputs of the encoder's last linear layer: RGB, teacher, RGB, teacher
+    handle = policy.model.encoder.blocks[-1].mlp.fc2.register_forward_hook(lambda m, args, out: last_mlp.append(out))
     _, exact = policy.forward(batch)
     policy.config.teacher_dtype = "bfloat16"
     loss, fast = policy.forward(batch)
     handle.remove()
-    assert teacher_outputs[1].dtype == torch.float32 and teacher_outputs[3].dtype == torch.bfloat16  # [0], [2]: RGB
-    assert teacher_outputs[3].is_inference()  # no autograd graph is recorded for the teacher
-    # The student path is unchanged (no dropout in the encoder), the teacher differs by bf16 rounding only.
+    assert [t.dtype for t in last_mlp] == [torch.float32, torch.float32, torch.float32, torch.bfloat16]
+    assert last_mlp[3].is_inference() and not last_mlp[2].is_inference()  # no autograd graph for the teacher
+    # The student path is unchanged (no dropout in the encoder); the teacher differs by bf16 rounding only,
+    # which the projector's BatchNorm amplifies on near-identical frames (up to ~2 % at random init here).
     assert fast["depth_loss"] != exact["depth_loss"]
-    assert fast["depth_loss"] == pytest.approx(exact["depth_loss"], abs=2e-3, rel=2e-2)
+    assert fast["depth_loss"] == pytest.approx(exact["depth_loss"], rel=2e-2)
     loss.backward()  # the teacher latents leave inference mode: the loss can be differentiated
     assert all(p.grad is not None for p in policy.model.encoder.parameters())

@@ -4,17 +4,16 @@ The teacher latents enter the loss only as detached targets, so their forward pa
 and no float32: it runs under `torch.inference_mode` and, where the hardware has fast bfloat16 matmuls
 (CUDA, CPUs with AMX tiles), under bfloat16 autocast. The teacher costs a third of the student's
 forward + backward in float32; in bfloat16 inference mode it costs about a tenth (benchmarks/RESULTS.md).
-The result is cast back to the student's dtype, outside inference mode, so the loss can use it.
+The result is cast to the student's dtype and leaves inference mode, so the loss can use it.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from functools import cache
 from pathlib import Path
 
 import torch
-from torch import Tensor
+from torch import Tensor, nn
 
 
 
@@ -42,17 +41,24 @@ def teacher_autocast_dtype(setting: str, device: torch.device) -> torch.dtype | 
 
 
 def encode_teacher(
-    encode: Callable[..., Tensor], images: Tensor, mask: Tensor | None, dtype: torch.dtype | None, out_dtype: torch.dtype
+    model: nn.Module, images: Tensor, mask: Tensor | None, dtype: torch.dtype | None, out_dtype: torch.dtype
 ) -> Tensor:
     """(B, T, 3, H, W) teacher images -> (B, T, D) detached latents in `out_dtype`.
 
+    The encoder (nearly all of the FLOPs) runs in `dtype`; the projector gets its output in float32, as the
+    student's does: its BatchNorm centres the batch, and centring bf16 activations would cost precision.
+
     Args:
-        encode: The world model's `encode(images, update_stats=..., mask=...)` (the SAME encoder as the student).
-        images: Teacher images (depth as grayscale RGB, or any other teacher view), float in [0, 1].
+        model: The LeWorldModel whose encoder and projector the student uses (the SAME weights).
+        images: Teacher images (the depth map as grayscale RGB, or any other teacher view), float in [0, 1].
         mask: (B, T) real frames (BatchNorm batch statistics); running statistics stay the student's.
-        dtype: Autocast dtype (`teacher_autocast_dtype`), None for float32.
+        dtype: Autocast dtype of the encoder (`teacher_autocast_dtype`), None for float32.
         out_dtype: dtype of the returned latents (the student's).
     """
-    with torch.inference_mode(), torch.autocast(images.device.type, dtype=dtype or torch.float32, enabled=dtype is not None):
-        z = encode(images, update_stats=False, mask=mask)  # (B, T, D), an inference tensor
+    model.check_images(images)
+    B, T = images.shape[:2]
+    with torch.inference_mode():
+        with torch.autocast(images.device.type, dtype=dtype or torch.float32, enabled=dtype is not None):
+            h = model.encoder(images.flatten(0, 1))  # (B*T, width)
+        z = model.projector(h.to(out_dtype), update_stats=False, mask=mask).view(B, T, -1)  # (B, T, D), inference tensor
     return z.to(out_dtype).clone()  # clone outside inference mode: a normal tensor the loss may save
