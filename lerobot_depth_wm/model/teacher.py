@@ -2,8 +2,8 @@
 
 The teacher latents enter the loss only as detached targets, so their forward pass needs no autograd graph
 and no float32: it runs under `torch.inference_mode` and, where the hardware has fast bfloat16 matmuls
-(CUDA, CPUs with AMX tiles), under bfloat16 autocast. The teacher costs a third of the student's
-forward + backward in float32; in bfloat16 inference mode it costs about a tenth (benchmarks/RESULTS.md).
+(CUDA, CPUs with AMX tiles), under bfloat16 autocast. In float32 the teacher costs about a third of the
+student's forward + backward; inference mode + bf16 make it 2-3x cheaper (benchmarks/RESULTS.md).
 The result is cast to the student's dtype and leaves inference mode, so the loss can use it.
 """
 
@@ -14,7 +14,6 @@ from pathlib import Path
 
 import torch
 from torch import Tensor, nn
-
 
 
 @cache
