@@ -36,8 +36,10 @@ def merge_policy(policy):
     return policy.merged()
 
 
-def export_checkpoint(checkpoint_dir: Path, out_dir: Path, overwrite: bool = False) -> Path:
-    """Merge `checkpoint_dir` into `out_dir` (written atomically: nothing half-written on failure)."""
+def export_checkpoint(checkpoint_dir: Path, out_dir: Path, overwrite: bool = False, onnx: bool = False) -> Path:
+    """Merge `checkpoint_dir` into `out_dir` (written atomically: nothing half-written on failure).
+
+    `onnx` also writes the RGB-only frame step as `model.onnx` (lerobot_depth_wm/onnx_export.py)."""
     checkpoint_dir = Path(checkpoint_dir)
     source = find_pretrained_dir(checkpoint_dir)
     out_dir = check_output_dir(out_dir, [checkpoint_dir, source], flag="OUT_DIR", overwrite=overwrite)
@@ -52,6 +54,10 @@ def export_checkpoint(checkpoint_dir: Path, out_dir: Path, overwrite: bool = Fal
             for file in sorted(source.glob(pattern)):
                 shutil.copy2(file, staging / file.name)
         check_pretrained_files(staging, merged=True)
+        if onnx:
+            from lerobot_depth_wm.onnx_export import ONNX_NAME, export_onnx
+
+            export_onnx(merged, staging / ONNX_NAME)
         write_marker(staging, source)
         replace_dir(staging, out_dir)
     finally:
@@ -81,9 +87,15 @@ def configure_export_parser(parser: argparse.ArgumentParser) -> None:
         help="folder to write: new, or a previous export with --overwrite; never inside the checkpoint or a training run",
     )
     parser.add_argument("--overwrite", action="store_true", help="replace OUT_DIR if it holds a previous export")
+    parser.add_argument(
+        "--onnx",
+        action="store_true",
+        help="also write OUT_DIR/model.onnx: the RGB-only frame step (encode the newest frame, predict the next "
+        "latent) for ONNX Runtime; needs the onnx extra",
+    )
 
 
 def run_export(args: argparse.Namespace) -> int:
-    out = export_checkpoint(args.checkpoint_dir, args.out_dir, overwrite=args.overwrite)
+    out = export_checkpoint(args.checkpoint_dir, args.out_dir, overwrite=args.overwrite, onnx=args.onnx)
     print(f"Exported merged policy to {out}")
     return 0
