@@ -11,7 +11,7 @@ import json
 import math
 from dataclasses import dataclass
 
-from lerobot_depth_wm.eval import geometry, rollout, stats, surprise, vo_probe
+from lerobot_depth_wm.eval import geometry, rollout, spread, stats, surprise, vo_probe
 
 UP, DOWN = "↑", "↓"
 
@@ -95,6 +95,12 @@ def table_rows(results: dict) -> list[Row]:
             for h in results["settings"]["rollout"]["horizons"]:
                 for key, label in (("goal", "Rollout goal sim."), ("trajectory", "Rollout traj. sim.")):
                     rows.append(Row(f"{label} (h={h}) — {d}", UP, cells(lambda m, k=key, h=h: r["rollout"][m][d][f"h{h}"][k])))
+    if "latent_spread" in r:
+        for d in datasets:
+            rows.append(Row(f"Latent effective rank (of D) — {d}", UP,
+                            cells(lambda m: r["latent_spread"][m][d]["effective_rank"])))
+            rows.append(Row(f"Latent variance share between episodes — {d}", None,
+                            cells(lambda m: r["latent_spread"][m][d]["between_episode_share"])))
     if "geometry" in r:
         pairs = sorted({p for m in models for p in r["geometry"].get(m, {})})
         for p in pairs:
@@ -210,7 +216,7 @@ def _sources_tables(results: dict) -> str:
 
 def _definitions() -> str:
     parts = ["## Metric definitions", ""]
-    for module in (vo_probe, surprise, rollout, geometry, stats):
+    for module in (vo_probe, surprise, rollout, geometry, spread, stats):
         parts += [f"### {module.__name__.rsplit('.', 1)[-1]}", "", "```", module.__doc__.strip(), "```", ""]
     return "\n".join(parts)
 

@@ -21,6 +21,7 @@ import numpy as np
 from lerobot_depth_wm.errors import ConfigError
 from lerobot_depth_wm.eval import geometry as geometry_mod
 from lerobot_depth_wm.eval import plots, report
+from lerobot_depth_wm.eval import spread as spread_mod
 from lerobot_depth_wm.eval import rollout as rollout_mod
 from lerobot_depth_wm.eval import surprise as surprise_mod
 from lerobot_depth_wm.eval import vo_probe
@@ -284,6 +285,9 @@ def evaluate(policies, datasets, out_dir, options: EvalOptions | None = None, *,
 
     if "vo" in options.metrics:
         metrics["vo_sanity"] = sanity
+    metrics["latent_spread"] = {  # cheap and always useful: how many directions each model's latents use
+        m: {d: spread_mod.latent_spread(z, e) for d, (z, e) in per_ds.items()} for m, per_ds in rgb_latents.items()
+    }
     pca: dict[str, dict[str, dict]] = {}
     if "geometry" in options.metrics:
         for m, per_ds in rgb_latents.items():
