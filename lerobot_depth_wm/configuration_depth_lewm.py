@@ -27,6 +27,7 @@ DEPTH_UNITS = ("mm", "m")
 DEPTH_POLARITIES = ("near_dark", "near_bright")
 DTYPES = ("auto", "float32", "bfloat16")
 TEACHER_DTYPES = DTYPES
+SIGREG_SCOPES = ("global", "local")
 
 
 @LRSchedulerConfig.register_subclass("lewm_cosine")
@@ -64,8 +65,8 @@ class LewmCosineSchedulerConfig(LRSchedulerConfig):
 class DepthLewmConfig(PreTrainedConfig):
     """Depth-regularized LeWM: a JEPA world model trained on video + actions, depth as a training-only teacher.
 
-    Inputs: `rgb_key` clips of `history_size + 1` frames, `frameskip` dataset steps apart, at
-    `image_size` x `image_size` (float RGB in [0, 1]; images of another size raise a BatchError naming the
+    Inputs: `rgb_key` clips of `history_size + 1` frames, `frameskip` dataset steps apart, ending at the
+    sampled frame (clips look back only, see `observation_delta_indices`), at `image_size` x `image_size` (float RGB in [0, 1]; images of another size raise a BatchError naming the
     key and both sizes: they are NOT resized; convert the dataset at the configured size or change
     `image_size`), and the `history_size * frameskip` raw actions in between (z-scored by the
     preprocessor). `depth_key` is read only when `depth_weight > 0` and
@@ -108,6 +109,15 @@ class DepthLewmConfig(PreTrainedConfig):
         sigreg_knots: Quadrature knots on [0, sigreg_t_max] (17).
         sigreg_t_max: Upper end of the knot range (3.0).
         sigreg_seed: Base seed of the directions; step k uses seed + k on every rank (distributed SIGReg).
+        sigreg_scope: Which batch the batch statistics describe under multi-process training (DDP):
+            "global" (default, the paper's single-GPU run): SIGReg's statistic, the projector's BatchNorm
+            statistics and the masked loss means are taken over the global batch (all ranks), so N ranks x
+            batch b train exactly like one process with batch N x b. SIGReg is n x (ECF error) with n = the
+            global batch, so at a fixed per-rank batch its pull grows with the world size; keep the global
+            batch fixed (per-rank batch = B / N) to stay comparable with a 1-GPU run at batch B.
+            "local" (LeWM's released per-GPU code, plain DDP): every rank uses its own batch (n = per-rank
+            batch, per-rank BatchNorm) and DDP averages the ranks' gradients; the strength stays that of
+            one GPU at the per-rank batch whatever the world size. Identical in a single process.
         depth_weight: Weight of the teacher alignment loss 1 - cos(f(rgb), sg[f(teacher view)]) (0.1; 0 =
             vanilla, no teacher).
         aux_teacher: The teacher view (model/teacher_view.py): "depth" (the paper: the depth map, which the
@@ -180,6 +190,7 @@ class DepthLewmConfig(PreTrainedConfig):
     sigreg_knots: int = 17
     sigreg_t_max: float = 3.0
     sigreg_seed: int = 0
+    sigreg_scope: str = "global"
     depth_weight: float = 0.1
     aux_teacher: str = "depth"
     depth_cutoff_m: float = 1.0
@@ -283,6 +294,7 @@ class DepthLewmConfig(PreTrainedConfig):
             ("depth_polarity", DEPTH_POLARITIES),
             ("dtype", DTYPES),
             ("teacher_dtype", TEACHER_DTYPES),
+            ("sigreg_scope", SIGREG_SCOPES),
         ):
             if getattr(self, name) not in allowed:
                 raise ConfigError(f"`{name}` must be one of {allowed}. Got {name}={getattr(self, name)!r}.")
@@ -294,24 +306,26 @@ class DepthLewmConfig(PreTrainedConfig):
             self.dtype = "bfloat16" if str(self.device).startswith("cuda") else "float32"
 
     # LeRobot hooks -------------------------------------------------------------------------------------
+    # Clips are anchored at their LAST frame: a sample at dataset frame t is the clip t - N*f, ..., t - f, t
+    # and the N*f actions t - N*f .. t - 1 between those frames (block i = actions t - N*f + i*f ..
+    # t - N*f + i*f + f - 1, frame t - N*f + i*f -> t - N*f + (i+1)*f). Only past offsets are asked for, so
+    # no loader ever reads past an episode's end (LeRobot's streaming reader clamps future video offsets to
+    # one frame PAST the end, i.e. the next episode's first frame, without marking it as padding). Frames
+    # before an episode's start come back with `*_is_pad` set and enter no loss.
     @property
     def observation_delta_indices(self) -> list[int]:
-        """Frames 0, f, ..., N*f of a clip: N context frames and the frame after the last one."""
-        return [i * self.frameskip for i in range(self.history_size + 1)]
+        """Frames -N*f, ..., -f, 0: N context frames and the frame they predict, ending at the sample."""
+        N, f = self.history_size, self.frameskip
+        return [(i - N) * f for i in range(N + 1)]
 
     @property
     def action_delta_indices(self) -> list[int]:
-        """The N*f raw actions between those frames (block i = actions i*f .. i*f + f - 1)."""
-        return list(range(self.history_size * self.frameskip))
+        """The N*f raw actions between those frames: -N*f, ..., -1."""
+        return list(range(-self.history_size * self.frameskip, 0))
 
     @property
     def reward_delta_indices(self) -> None:
         return None
-
-    @property
-    def drop_n_last_frames(self) -> int:
-        """LeRobot's sampler skips clip starts whose last frame would lie past the episode end."""
-        return self.history_size * self.frameskip
 
     def get_optimizer_preset(self) -> AdamWConfig:
         return AdamWConfig(

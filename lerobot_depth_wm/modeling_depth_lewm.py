@@ -31,6 +31,7 @@ from lerobot.utils.constants import ACTION, OBS_STATE
 from lerobot.utils.device_utils import resolve_safetensors_device
 
 from lerobot_depth_wm.configuration_depth_lewm import DepthLewmConfig
+from lerobot_depth_wm.distributed import global_share, world_size
 from lerobot_depth_wm.errors import BatchError, CheckpointError
 from lerobot_depth_wm.losses import SIGReg, depth_alignment_loss, prediction_loss
 from lerobot_depth_wm.model.replinear import is_branch_key, merged_state_dict
@@ -81,7 +82,9 @@ class DepthLewmPolicy(PreTrainedPolicy):
             config.plan_action_range = normalised_action_range(stats, config.normalization_mapping["ACTION"])
         self.config = config
         self.model = LeWorldModel(config)
-        self.sigreg = SIGReg(config.sigreg_num_projections, config.sigreg_knots, config.sigreg_t_max, config.sigreg_seed)
+        self.sigreg = SIGReg(
+            config.sigreg_num_projections, config.sigreg_knots, config.sigreg_t_max, config.sigreg_seed, config.sigreg_scope
+        )
         # Optimizer updates done so far; seeds SIGReg's directions (same on every rank, continues on resume)
         # and names the step in error messages.
         self.register_buffer("train_step", torch.zeros((), dtype=torch.long))
@@ -170,21 +173,25 @@ class DepthLewmPolicy(PreTrainedPolicy):
         frame_valid = ~batch.get(f"{cfg.rgb_key}_is_pad", no_pad).bool()  # (B, T)
         action_pad = batch.get(f"{ACTION}_is_pad", torch.zeros(B, N * f, dtype=torch.bool, device=rgb.device))
         block_valid = ~action_pad.bool().view(B, N, f).any(-1)  # (B, N)
-        pred_valid = frame_valid[:, 1:] & frame_valid[:, :-1] & block_valid  # (B, N): target, input, action real
-
+        input_valid = frame_valid[:, :N] & block_valid  # (B, N): frame i and its action block are real
         states = None
         if self.model.state_encoder is not None:
             states = self._require(batch, OBS_STATE, "use_state=True needs `observation.state`.")[:, :N]
+            input_valid = input_valid & ~batch.get(f"{OBS_STATE}_is_pad", no_pad).bool()[:, :N]
+        # Position i attends to inputs 0..i (causal), so it trains only if all of them are real: padding is a
+        # prefix (clips look back from their last frame), and a padded input must not leak into later positions.
+        pred_valid = input_valid.int().cumprod(1).bool() & frame_valid[:, 1:]  # (B, N): inputs and target real
 
         # Padded frames are encoded (one batched call) but enter no loss and no BatchNorm statistics.
         z = self.model.encode(rgb, mask=frame_valid)  # (B, T, D)
         pred = self.model.predict(z[:, :N], blocks, states, mask=pred_valid)  # (B, N, D)
         pred_loss = prediction_loss(pred, z[:, 1:], pred_valid)
-        # Global-batch SIGReg across ranks in training; held-out evaluation (which LeRobot runs on every rank
-        # with possibly unequal batch counts) stays per-rank so it can never wait on a collective.
+        # sigreg_scope="global": SIGReg of the batch of all ranks in training; held-out evaluation (which
+        # LeRobot runs on every rank with possibly unequal batch counts) stays per-rank so it can never wait on
+        # a collective.
         sigreg_loss = self.sigreg(z, frame_valid, step=step, sync=None if self.training else False)
-        loss = pred_loss + cfg.sigreg_weight * sigreg_loss
         terms = {"pred_loss": pred_loss, "sigreg_loss": sigreg_loss}
+        counts = {"pred_loss": pred_valid.sum()}  # real items behind each masked mean
 
         if cfg.depth_weight > 0:
             teacher, teacher_valid = self._teacher_view(batch, rgb, frame_valid)  # (B, T, 3, H, W), (B, T)
@@ -192,9 +199,18 @@ class DepthLewmPolicy(PreTrainedPolicy):
             z_teacher = encode_teacher(
                 self.model, teacher, teacher_valid, teacher_autocast_dtype(cfg.teacher_dtype, rgb.device), z.dtype
             )
-            teacher_loss = depth_alignment_loss(z, z_teacher, teacher_valid)
-            loss = loss + cfg.depth_weight * teacher_loss
-            terms[f"{cfg.aux_teacher}_loss"] = teacher_loss
+            terms[f"{cfg.aux_teacher}_loss"] = depth_alignment_loss(z, z_teacher, teacher_valid)
+            counts[f"{cfg.aux_teacher}_loss"] = teacher_valid.sum()
+
+        if self.training and cfg.sigreg_scope == "global" and world_size() > 1:
+            # Masked means of the global batch: scale each rank's mean by its share of the real items, so
+            # DDP's gradient average (and LeRobot's logged average over ranks) is the global-batch mean.
+            share = global_share(torch.stack(list(counts.values())))  # (k,)
+            for i, name in enumerate(counts):
+                terms[name] = terms[name] * share[i]
+        loss = terms["pred_loss"] + cfg.sigreg_weight * terms["sigreg_loss"]
+        if cfg.depth_weight > 0:
+            loss = loss + cfg.depth_weight * terms[f"{cfg.aux_teacher}_loss"]
 
         with torch.no_grad():  # collapse monitor on the real frames
             flat = torch.nan_to_num(z.detach().float()[frame_valid])  # (n, D); NaN is reported below

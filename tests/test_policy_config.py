@@ -85,12 +85,12 @@ def test_optimizer_and_scheduler_presets_follow_lewm():
     assert lrs[-1] < 1e-8
 
 
-def test_delta_indices_follow_history_and_frameskip():
+def test_clips_end_at_the_sampled_frame_and_look_back_only():
     cfg = DepthLewmConfig(device="cpu", frameskip=2)
-    assert cfg.observation_delta_indices == [0, 2, 4, 6]
-    assert cfg.action_delta_indices == list(range(6))
+    assert cfg.observation_delta_indices == [-6, -4, -2, 0]
+    assert cfg.action_delta_indices == [-6, -5, -4, -3, -2, -1]  # block i: frame -6 + 2i -> -4 + 2i
     assert cfg.reward_delta_indices is None
-    assert cfg.drop_n_last_frames == 6
+    assert not hasattr(cfg, "drop_n_last_frames")  # nothing lies past the sampled frame
 
 
 @pytest.mark.parametrize(

@@ -96,21 +96,22 @@ def test_padded_frames_never_train(tiny_rgbd, policy_kit):
     with torch.no_grad():  # AdaLN-zero starts blind to actions: give the modulation weights, as training would
         for block in policy.model.predictor.blocks:
             block.adaLN_modulation[-1].weight.normal_(std=0.05)
-    batch = kit.batch([0, 1, 2, 3])
+    batch = kit.batch([4, 5, 6, 7])  # full clips; the masks below are what a clip at an episode start gets
     pad = torch.zeros(4, 4, dtype=torch.bool)
-    pad[0, 3] = True  # the last frame of clip 0 lies past its episode end
+    pad[0, 0] = True  # the first frame of clip 0 lies before its episode start
     action_pad = torch.zeros(4, 3, dtype=torch.bool)
-    action_pad[0, 2] = True
-    action_pad[1, 2] = True  # clip 1: real frames, but its last action block is padding (pads are a suffix)
+    action_pad[0, 0] = True
+    action_pad[1, 0] = True  # clip 1: real frames, but its first action block is padding (pads are a prefix)
+    # (a padded input is seen by every later position through causal attention, so neither clip predicts)
     padded = {**batch, f"{RGB}_is_pad": pad, f"{DEPTH}_is_pad": pad, "action_is_pad": action_pad}
     torch.manual_seed(0)
     loss_a, logs_a = policy.forward(padded)
     policy.train_step.zero_()
     garbage = {k: v.clone() if torch.is_tensor(v) else v for k, v in padded.items()}
-    garbage[RGB][0, 3] = torch.rand_like(garbage[RGB][0, 3])
-    garbage[DEPTH][0, 3] = torch.rand_like(garbage[DEPTH][0, 3])
-    garbage["action"][0, 2] = 5.0
-    garbage["action"][1, 2] = 5.0
+    garbage[RGB][0, 0] = torch.rand_like(garbage[RGB][0, 0])
+    garbage[DEPTH][0, 0] = torch.rand_like(garbage[DEPTH][0, 0])
+    garbage["action"][0, 0] = 5.0
+    garbage["action"][1, 0] = 5.0
     torch.manual_seed(0)
     loss_b, logs_b = policy.forward(garbage)
     torch.testing.assert_close(loss_b, loss_a)  # garbage in padded frames / actions changes nothing

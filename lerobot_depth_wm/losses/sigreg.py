@@ -7,9 +7,12 @@ empirical characteristic function at K knots t in [0, t_max]:
                                           times the window exp(-t^2 / 2)
 SIGReg = mean of the statistic over time steps and directions. Always float32.
 
-Distributed form: the per-direction means are all-reduced (sums and counts, with autograd) so every rank
-computes the statistic of the global batch, and every rank draws the same directions (seed + step).
-LeWM's released SIGReg is per-GPU; under DDP that is the statistic of a smaller batch.
+Distributed form (`scope="global"`): the per-direction means are all-reduced (sums and counts, with
+autograd) so every rank computes the statistic of the global batch, with n = the global batch; every rank
+draws the same directions (seed + step). `scope="local"` is LeWM's released per-GPU SIGReg: each rank's
+statistic of its own batch (n = the per-rank batch), which DDP's gradient averaging averages over ranks.
+Because the statistic is n times the ECF error, a global SIGReg at a fixed per-rank batch pulls N times
+harder on N ranks (above the ~1 finite-sample floor); a local one keeps the per-GPU strength.
 """
 
 from __future__ import annotations
@@ -18,9 +21,9 @@ import torch
 import torch.distributed as dist
 from torch import Tensor, nn
 
+from lerobot_depth_wm.distributed import all_reduce_sum, world_size
 
-def _distributed() -> bool:
-    return dist.is_available() and dist.is_initialized() and dist.get_world_size() > 1
+SCOPES = ("global", "local")
 
 
 class SIGReg(nn.Module):
@@ -31,12 +34,18 @@ class SIGReg(nn.Module):
         num_knots: K quadrature knots (17).
         t_max: Last knot (3.0).
         seed: Base seed; step k draws directions with seed + k (identical on every rank).
+        scope: "global" (statistic of the batch of all ranks) or "local" (of each rank's own batch).
     """
 
-    def __init__(self, num_projections: int = 1024, num_knots: int = 17, t_max: float = 3.0, seed: int = 0):
+    def __init__(
+        self, num_projections: int = 1024, num_knots: int = 17, t_max: float = 3.0, seed: int = 0, scope: str = "global"
+    ):
         super().__init__()
+        if scope not in SCOPES:
+            raise ValueError(f"SIGReg scope must be one of {SCOPES}; got {scope!r}.")
         self.num_projections = num_projections
         self.seed = seed
+        self.scope = scope
         t = torch.linspace(0.0, t_max, num_knots)  # (K,)
         dt = t_max / (num_knots - 1)
         weights = torch.full((num_knots,), 2 * dt)
@@ -57,11 +66,12 @@ class SIGReg(nn.Module):
             z: (B, T, D) latents (any dtype; computed in float32 with autocast off).
             mask: (B, T) bool, True for real frames; padded frames do not enter the statistics.
             step: Seeds the directions (the training step).
-            sync: All-reduce across ranks; default: when a process group with > 1 rank is initialised.
+            sync: All-reduce across ranks; default: with scope "global" when a process group with > 1 rank
+                is initialised (False keeps a held-out evaluation free of collectives).
         Returns:
             Scalar SIGReg.
         """
-        sync = _distributed() if sync is None else sync
+        sync = (self.scope == "global" and world_size() > 1) if sync is None else sync
         with torch.autocast(device_type=z.device.type, enabled=False):
             z = z.float()
             B, T, D = z.shape
@@ -72,9 +82,7 @@ class SIGReg(nn.Module):
             sums = torch.stack([(w * th.cos()).sum(0), (w * th.sin()).sum(0)])  # (2, T, M, K)
             count = m.sum(0)  # (T,)
             if sync:
-                from torch.distributed.nn.functional import all_reduce as all_reduce_with_grad
-
-                sums = all_reduce_with_grad(sums)  # backward all-reduces the gradients too
+                sums = all_reduce_sum(sums)  # backward all-reduces the gradients too
                 count = count.clone()
                 dist.all_reduce(count)
             n = count.clamp_min(1.0)[:, None, None]  # (T, 1, 1)

@@ -88,6 +88,8 @@ class LeWorldModel(nn.Module):
             rank=config.replinear_rank,
             scale=config.replinear_scale,
         )
+        for projector in (self.projector, self.predictor.projector):  # BatchNorm follows SIGReg's batch
+            projector.global_stats = config.sigreg_scope == "global"
 
     # ---------------------------------------------------------------------------------------------------
     def check_images(self, images: Tensor, name: str = "images") -> None:
