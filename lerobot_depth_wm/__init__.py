@@ -21,10 +21,11 @@ __all__ = ["DepthLewmConfig", "DepthLewmPolicy", "make_depth_lewm_pre_post_proce
 
 
 def register() -> None:
-    """Register `depth_lewm` (config type, LR schedule, processor step) and the `depth_wm_goal` environment
-    with LeRobot. Idempotent."""
+    """Register `depth_lewm` (config type, LR schedule, processor step), the `depth_wm_goal` environment,
+    and the checks and PyAV decoding of `--dataset.streaming=true` runs (streaming.py) with LeRobot. Idempotent."""
     for module in (*_EXPORTS.values(), "envs.config"):
         importlib.import_module(f"{__name__}.{module}")
+    importlib.import_module(f"{__name__}.streaming").install()
 
 
 def __getattr__(name: str):
