@@ -16,7 +16,8 @@ project uses, with the same URL layout, JSON shapes and headers as huggingface.c
     POST   /api/{type}s/{ns}/{name}/tag/{rev}          create_tag (409 when it exists)
     DELETE /api/{type}s/{ns}/{name}/tag/{tag}          delete_tag (404 RevisionNotFound when missing)
     HEAD   /[datasets/]{ns}/{name}/resolve/{rev}/{path}  file metadata: ETag, X-Repo-Commit, Content-Length
-    GET    /[datasets/]{ns}/{name}/resolve/{rev}/{path}  file content (Range "bytes=N-" for resumed downloads)
+    GET    /[datasets/]{ns}/{name}/resolve/{rev}/{path}  file content (Range "bytes=N-" for resumed downloads,
+                                                   "bytes=N-M" for streamed reads)
 
 Errors carry the `X-Error-Code` header the client maps to its exception types (RepoNotFound,
 RevisionNotFound, EntryNotFound). Storage: one content-addressed blob folder (git blob SHA-1, the id the
@@ -435,24 +436,26 @@ class _Handler(BaseHTTPRequestHandler):
             raise HubHTTPError(404, f"Entry not found: {filename}", "EntryNotFound")
         data_path = self.server.state.blob_path(oid)
         size = data_path.stat().st_size
-        start, status = 0, 200
+        start, stop, status = 0, size, 200  # stop: one past the last byte sent
         range_header = self.headers.get("Range", "")
-        if range_header.startswith("bytes=") and range_header.endswith("-"):
-            start, status = int(range_header[len("bytes=") : -1]), 206
+        if range_header.startswith("bytes="):  # "N-" (resumed download) or "N-M" (reads)
+            first, _, last = range_header[len("bytes=") :].partition("-")
+            start, status = int(first), 206
+            stop = min(size, int(last) + 1) if last else size
         headers = {
             "Content-Type": "application/octet-stream",
             "ETag": f'"{oid}"',
             "X-Repo-Commit": commit.oid,
             "Accept-Ranges": "bytes",
-            "Content-Length": str(size - start),
+            "Content-Length": str(stop - start),
         }
         if status == 206:
-            headers["Content-Range"] = f"bytes {start}-{size - 1}/{size}"
+            headers["Content-Range"] = f"bytes {start}-{stop - 1}/{size}"
         if method == "HEAD":
             return self._send(200, b"", headers, head_only=True)
         with data_path.open("rb") as f:
             f.seek(start)
-            self._send(status, f.read(), headers)
+            self._send(status, f.read(stop - start), headers)
 
 
 class _Server(ThreadingHTTPServer):
