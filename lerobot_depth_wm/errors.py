@@ -24,3 +24,25 @@ class CheckpointError(DepthWMError):
 
 class HubError(DepthWMError):
     """A Hub push or pull failed (offline, unauthorised, missing repo or revision)."""
+
+
+def show_uncaught_as_one_line() -> None:
+    """Print an uncaught DepthWMError as `ERROR: <message>` (exit status 1) instead of a traceback.
+
+    For LeRobot's own commands (`lerobot-train`, ...), which import the plugin but have no handler for its
+    errors; every other exception keeps the default report. Idempotent.
+    """
+    import sys
+
+    previous = sys.excepthook
+    if getattr(previous, "shows_depth_wm_errors", False):
+        return
+
+    def hook(exc_type, exc, tb):
+        if issubclass(exc_type, DepthWMError):
+            print(f"ERROR: {exc}", file=sys.stderr)
+        else:
+            previous(exc_type, exc, tb)
+
+    hook.shows_depth_wm_errors = True
+    sys.excepthook = hook
