@@ -56,7 +56,7 @@ def check_streaming(cfg, meta) -> None:
             f"--dataset.episodes={data.episodes} is ignored by LeRobot's streaming reader (it streams every "
             "episode). Drop --dataset.episodes, or train without --dataset.streaming."
         )
-    if policy.depth_weight > 0 and (data.depth_output_unit != DEPTH_UNIT_WHEN_STREAMING or policy.depth_unit != "mm"):
+    if policy.needs_depth and (data.depth_output_unit != DEPTH_UNIT_WHEN_STREAMING or policy.depth_unit != "mm"):
         raise ConfigError(
             "When streaming, LeRobot hands depth maps in millimetres whatever --dataset.depth_output_unit says; "
             f"got --dataset.depth_output_unit={data.depth_output_unit} and --policy.depth_unit={policy.depth_unit}. "
