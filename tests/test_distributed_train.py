@@ -2,9 +2,11 @@
 rendezvous on 127.0.0.1, each take the same first step as ONE process on the concatenated global batch.
 
 Equal means, in float32 with dropout off (its masks are per-rank random draws) and the same seed: the
-logged loss terms and gradient norm (to the 3 decimals LeRobot logs), the AdamW moments after the step
-(exp_avg = 0.1 g and exp_avg_sq = 0.001 g^2, i.e. the clipped gradient itself; rtol 1e-3), the BatchNorm
-running statistics (the global batch's mean and variance) and every weight (rtol 1e-4 of the update).
+logged loss terms and gradient norm (to the 3 decimals LeRobot logs), the gradient of the step (AdamW's
+exp_avg = 0.1 g after one step; rtol 1e-3, atol 1e-4 of the tensor's largest or 1e-7: the
+final LayerNorm bias, whose gradient BatchNorm makes zero, holds float noise only), the BatchNorm running
+statistics (the global batch's mean and variance; rtol 1e-4) and the updated weights (to 1e-3 of the
+learning rate, wherever the gradient is clear of AdamW's eps).
 That holds because sigreg_scope="global" (the default) makes SIGReg, the projector BatchNorm and the masked
 loss means statistics of the global batch; accelerate gives rank r the r-th sampler batch, so ranks 0 and 1
 hold the first and second half of what one process reads at the doubled batch size.
@@ -27,10 +29,11 @@ PER_RANK_BATCH = 2
 FLAGS = [  # tiny model; dropout off so one process and two draw the same function
     f"--config_path={REPO / 'configs' / 'depth_lewm_cpu.json'}", "--dataset.video_backend=pyav",
     "--policy.image_size=32", "--policy.encoder_depth=2", "--policy.predictor_depth=1", "--policy.device=cpu",
-    "--policy.push_to_hub=false", "--policy.predictor_dropout=0", "--policy.optimizer_lr=1e-3",
+    "--policy.push_to_hub=false", "--policy.predictor_dropout=0", "--policy.optimizer_lr=0.001",
     "--steps=1", "--save_freq=1", "--log_freq=1", "--num_workers=0",
 ]
 TERMS = ("loss", "grdn", "pred_loss", "sigreg_loss", "depth_loss")
+LR, BETA1 = 1e-3, 0.9
 
 
 def _env() -> dict:
@@ -56,6 +59,13 @@ def _train(ds, out: Path, launcher: list[str], batch_size: int) -> str:
     log = proc.stdout + proc.stderr
     assert proc.returncode == 0, log[-4000:]
     return log
+
+
+def policy_parameters(out: Path):
+    from lerobot_depth_wm import DepthLewmPolicy
+
+    policy = DepthLewmPolicy.from_pretrained(out / "checkpoints" / "000001" / "pretrained_model")
+    return [(n, p) for n, p in policy.named_parameters() if p.requires_grad]
 
 
 def _checkpoint(out: Path) -> dict[str, dict[str, torch.Tensor]]:
@@ -91,10 +101,18 @@ def _assert_same_step(log: str, out: Path, one_process) -> None:
     for term in TERMS:  # LeRobot logs the mean over ranks; ours are the global-batch values
         assert logs[term] == pytest.approx(ref_logs[term], abs=1.5e-3), term
     got = _checkpoint(out)
-    for name, value in ref["optimizer"].items():
-        torch.testing.assert_close(got["optimizer"][name], value, rtol=1e-3, atol=1e-9, msg=name)
-    for name, value in ref["model"].items():
-        torch.testing.assert_close(got["model"][name], value, rtol=1e-4, atol=1e-6, msg=name)
+    names = [n for n, p in policy_parameters(out)]  # optimizer state i belongs to the i-th trained parameter
+    for i, name in enumerate(names):
+        grad_ref = ref["optimizer"][f"state/{i}/exp_avg"] / (1 - BETA1)  # the clipped gradient of the step
+        grad = got["optimizer"][f"state/{i}/exp_avg"] / (1 - BETA1)
+        scale = grad_ref.abs().max().item()
+        torch.testing.assert_close(grad, grad_ref, rtol=1e-3, atol=max(1e-4 * scale, 1e-7), msg=name)  # 1e-7: noise floor
+        # AdamW's first update is lr * g / (|g| + eps): where |g| is not far above eps=1e-8 it is ill-conditioned,
+        # so the weights are compared where the gradient is clear of it.
+        clear = grad_ref.abs() > 1e-6
+        torch.testing.assert_close(got["model"][name][clear], ref["model"][name][clear], rtol=1e-6, atol=LR * 1e-3, msg=name)
+    for name in (n for n in ref["model"] if "running_" in n):  # BatchNorm: the global batch's statistics
+        torch.testing.assert_close(got["model"][name], ref["model"][name], rtol=1e-4, atol=1e-6, msg=name)
     from lerobot_depth_wm import DepthLewmPolicy
 
     policy = DepthLewmPolicy.from_pretrained(out / "checkpoints" / "000001" / "pretrained_model")  # loads strictly
@@ -110,18 +128,20 @@ def test_two_processes_take_the_step_of_one_process_on_the_global_batch(dataset,
 
 @pytest.mark.slow
 def test_two_nodes_meeting_at_a_rendezvous_take_the_same_step(dataset, one_process, tmp_path):
-    """The multi-node recipe: one torchrun launcher per machine, `--nnodes 2 --node_rank R`, c10d rendezvous."""
+    """The multi-node recipe: one torchrun launcher per machine, `--nnodes 2 --node_rank R`, node 0's address
+    as the rendezvous endpoint (`--master_addr/--master_port`)."""
     out = tmp_path / "nodes"
-    endpoint = f"127.0.0.1:{_free_port()}"
+    port = str(_free_port())
     nodes = []
-    for rank in (1, 0):  # node 0 hosts the rendezvous store
+    for rank in (1, 0):
         launcher = [
             str(BIN / "torchrun"), "--nnodes", "2", "--nproc_per_node", "1", "--node_rank", str(rank),
-            "--rdzv_backend", "c10d", "--rdzv_endpoint", endpoint, "--rdzv_id", "depth_lewm_test",
+            "--master_addr", "127.0.0.1", "--master_port", port,
         ]
         args = [*launcher, str(BIN / "lerobot-train"), *FLAGS, f"--dataset.repo_id={dataset.repo_id}",
                 f"--dataset.root={dataset.root}", f"--batch_size={PER_RANK_BATCH}", f"--output_dir={out}"]
         nodes.append(subprocess.Popen(args, cwd=tmp_path, env=_env(), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True))
     logs = [node.communicate(timeout=300)[0] for node in nodes]
     assert [node.returncode for node in nodes] == [0, 0], logs[1][-3000:] + logs[0][-3000:]
-    _assert_same_step(logs[1], out, one_process)  # node 0's process is the main one: it logs and saves
+    assert "Effective batch size" not in logs[0]  # node 1 runs rank 1, which neither logs nor saves
+    _assert_same_step(logs[1], out, one_process)  # node 0 runs rank 0, the main process

@@ -196,3 +196,69 @@ def test_videos_split_into_several_files_are_refused_when_streaming(tmp_path):
     assert meta.episodes[1][f"videos/{RGB_KEY}/from_timestamp"] == 0.0
     with pytest.raises(ConfigError, match=r"split into several video files \(episode 1 starts at 0.000 s of its file"):
         check_streaming(_train_config(root, num_workers=1), meta)
+
+
+def _lerobot_train(args: list[str], cwd) -> str:
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    env = {**os.environ, "WANDB_MODE": "disabled", "OMP_NUM_THREADS": "1"}
+    train = str(Path(sys.executable).parent / "lerobot-train")
+    proc = subprocess.run([train, *args], cwd=cwd, env=env, capture_output=True, text=True, timeout=600)
+    out = proc.stdout + proc.stderr
+    assert proc.returncode == 0, out[-4000:]
+    return out
+
+
+STREAM_FLAGS = [  # the README's streaming recipe on the tiny model
+    "--dataset.streaming=true", "--dataset.video_backend=pyav", "--num_workers=1", "--policy.image_size=32",
+    "--policy.encoder_depth=2", "--policy.predictor_depth=1", "--policy.device=cpu", "--policy.push_to_hub=false",
+    "--batch_size=4", "--steps=1", "--save_freq=1", "--log_freq=1",
+]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("source", ["local", "hub"])
+def test_lerobot_train_streams_depth_lewm(labelled, source, request, tmp_path):
+    import re
+    from pathlib import Path
+
+    from lerobot_depth_wm import DepthLewmPolicy
+
+    config = f"--config_path={Path(__file__).parent.parent / 'configs' / 'depth_lewm_cpu.json'}"
+    if source == "hub":
+        request.getfixturevalue("local_hub")  # HF_ENDPOINT etc. for the subprocess
+        from lerobot_depth_wm.hub import push_dataset
+
+        push_dataset(labelled, "alice/labelled_train")
+        dataset = ["--dataset.repo_id=alice/labelled_train"]
+    else:
+        dataset = ["--dataset.repo_id=local/labelled", f"--dataset.root={labelled}"]
+    out = tmp_path / "run"
+    log = _lerobot_train([config, *dataset, *STREAM_FLAGS, f"--output_dir={out}"], tmp_path)
+    step = next(line for line in log.splitlines() if " step:1 " in line)
+    terms = dict(re.findall(r"(\w+):(-?[\d.]+)\b", step.split("ot_train.py")[-1]))
+    assert {"pred_loss", "sigreg_loss", "depth_loss"} <= set(terms) and float(terms["pred_loss"]) > 0
+    policy = DepthLewmPolicy.from_pretrained(out / "checkpoints" / "000001" / "pretrained_model")
+    assert int(policy.train_step) == 1
+
+
+@pytest.mark.slow
+def test_lerobot_train_streaming_with_zero_workers_stops_before_training_with_one_line(labelled, tmp_path):
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    args = [
+        str(Path(sys.executable).parent / "lerobot-train"),
+        f"--config_path={Path(__file__).parent.parent / 'configs' / 'depth_lewm_cpu.json'}",
+        "--dataset.repo_id=local/labelled", f"--dataset.root={labelled}", *STREAM_FLAGS, "--num_workers=0",
+        f"--output_dir={tmp_path / 'run'}",
+    ]
+    proc = subprocess.run(args, cwd=tmp_path, env={**os.environ, "OMP_NUM_THREADS": "1"}, capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 1
+    assert proc.stderr.strip().splitlines()[-1].startswith("ERROR: --dataset.streaming=true needs --num_workers >= 1")
+    assert "Traceback" not in proc.stderr and not (tmp_path / "run" / "checkpoints").exists()
