@@ -109,7 +109,7 @@ def test_no_streamed_clip_mixes_two_episodes(labelled, source, request, monkeypa
         hub = request.getfixturevalue("local_hub")
         import datasets.config
 
-        from lerobot_depth_wm.hub import push_dataset
+        from lerobot_depth_wm.dataset_hub import push_dataset
 
         # `datasets` (which streams the parquet files) keeps its own copies of the Hub settings.
         monkeypatch.setattr(datasets.config, "HF_ENDPOINT", hub.endpoint)
@@ -230,7 +230,7 @@ def test_lerobot_train_streams_depth_lewm(labelled, source, request, tmp_path):
     config = f"--config_path={Path(__file__).parent.parent / 'configs' / 'depth_lewm_cpu.json'}"
     if source == "hub":
         request.getfixturevalue("local_hub")  # HF_ENDPOINT etc. for the subprocess
-        from lerobot_depth_wm.hub import push_dataset
+        from lerobot_depth_wm.dataset_hub import push_dataset
 
         push_dataset(labelled, "alice/labelled_train")
         dataset = ["--dataset.repo_id=alice/labelled_train"]
