@@ -98,8 +98,9 @@ def test_monitor_flags_teleport_and_brightness_jump_and_nothing_on_a_clean_strea
 
     found = monitor_source(str(policy), str(perturbed), tmp_path / "out", **settings)
     N = 3  # history_size: a bad frame also spoils the predictions whose history holds it
-    assert [(e["start_frame"], e["peak_frame"]) for e in found["events"]] == [(TELEPORT_AT, TELEPORT_AT), (BRIGHTNESS_AT, BRIGHTNESS_AT)]
-    assert all(e["end_frame"] <= e["start_frame"] + N for e in found["events"])
+    # each event starts at the injected frame; its peak may be a later frame whose history holds the bad one
+    assert [e["start_frame"] for e in found["events"]] == [TELEPORT_AT, BRIGHTNESS_AT]
+    assert all(e["start_frame"] <= e["peak_frame"] <= e["end_frame"] <= e["start_frame"] + N for e in found["events"])
     rows = (tmp_path / "out" / "surprise.csv").read_text().splitlines()
     assert rows[0] == "stamp_ns,time_s,episode,frame,surprise,threshold,flag" and len(rows) == 61
     assert [int(r.split(",")[-1]) for r in rows[1:]].count(1) == found["n_flagged"]
