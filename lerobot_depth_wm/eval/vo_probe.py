@@ -48,6 +48,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from dataset_conversion.poses import euler_from_matrix  # (..., 3, 3) -> roll pitch yaw, the dataset's convention
 from lerobot_depth_wm.errors import DepthWMError
 from lerobot_depth_wm.eval.stats import Estimate, group_bootstrap
 
@@ -146,14 +147,6 @@ def euler_to_matrix(angles: np.ndarray) -> np.ndarray:
     ], -2)
 
 
-def matrix_to_euler(R: np.ndarray) -> np.ndarray:
-    """(..., 3, 3) -> (..., 3) intrinsic Z-Y-X `roll pitch yaw` (the dataset's delta_pose convention)."""
-    roll = np.arctan2(R[..., 2, 1], R[..., 2, 2])
-    pitch = np.arcsin(np.clip(-R[..., 2, 0], -1.0, 1.0))
-    yaw = np.arctan2(R[..., 1, 0], R[..., 0, 0])
-    return np.stack([roll, pitch, yaw], axis=-1)
-
-
 def quat_to_matrix(q: np.ndarray) -> np.ndarray:
     """(..., 4) xyzw quaternions (normalised here) -> (..., 3, 3)."""
     q = np.asarray(q, np.float64)
@@ -173,7 +166,7 @@ def compose_delta_poses(delta_pose: np.ndarray, t: np.ndarray, k: int) -> np.nda
     for j in range(1, k):
         p = p + np.einsum("mij,mj->mi", R, d[t + j, :3])
         R = R @ euler_to_matrix(d[t + j, 3:])
-    return np.concatenate([p, matrix_to_euler(R)], axis=1)
+    return np.concatenate([p, euler_from_matrix(R)], axis=1)
 
 
 def relative_pose_features(state_t: np.ndarray, state_tk: np.ndarray) -> np.ndarray:
@@ -181,7 +174,7 @@ def relative_pose_features(state_t: np.ndarray, state_tk: np.ndarray) -> np.ndar
     R_t, R_tk = quat_to_matrix(state_t[:, 3:]), quat_to_matrix(state_tk[:, 3:])
     R_rel = np.swapaxes(R_t, -1, -2) @ R_tk  # (m, 3, 3)
     p_rel = np.einsum("mji,mj->mi", R_t, np.asarray(state_tk[:, :3], np.float64) - state_t[:, :3])  # R_t^T dp
-    return np.concatenate([p_rel, R_rel.reshape(-1, 9), matrix_to_euler(R_rel)], axis=1)
+    return np.concatenate([p_rel, R_rel.reshape(-1, 9), euler_from_matrix(R_rel)], axis=1)
 
 
 # ----------------------------------------------------------------------------------------------- pairs
