@@ -1,10 +1,12 @@
 """`depth-wm demo`: the whole system on the built-in synthetic domains, in one command.
 
-Render `field` (the in-domain stand-in for the Aigen field robot, written as robolog logs) and `offroad`
-(the out-of-domain stand-in for TartanGround, written in the TartanGround layout), convert both with the
-real converters (field split into train + validation episodes), train vanilla and depth-regularized LeWM
-with `lerobot-train` (CPU configuration), export both merged, evaluate them in-domain and out-of-domain, and
-write `outputs/demo/report.md`: the Table-1-style comparison, the plots, and the wall time of every stage.
+Render `field` (the in-domain stand-in for the Aigen field robot, written as robolog logs), `field_dusk`
+(an appearance shift of field, same geometry) and `offroad` (a geometry shift, the out-of-domain stand-in for
+TartanGround, written in the TartanGround layout), convert them with the real converters (field split into
+train + validation episodes), train vanilla and depth-regularized LeWM with `lerobot-train` (CPU
+configuration), export both merged, evaluate them in-domain and under both shifts, run them in closed loop
+(`plan:`), and write `outputs/demo/report.md`: the Table-1-style comparison, the plots, and the wall time of
+every stage.
 
 Everything it runs is `depth-wm compare` on configs/compare/demo.yaml (`--quick` applies that file's
 `quick:` overrides for a ~2-minute smoke run). Finished stages are reused when the demo is re-run; `--fresh`
@@ -77,8 +79,9 @@ def write_demo_report(output_dir: Path, stage_seconds: dict[str, float], total_s
     header = f"""# lerobot-depth-wm demo report
 
 Vanilla LeWM vs depth-regularized LeWM, trained on the built-in synthetic `field` domain (in-domain, stand-in
-for the Aigen field robot) and evaluated on held-out `field` episodes and on the `offroad` domain
-(out-of-domain, stand-in for TartanGround). Produced by `depth-wm demo{' --quick' if quick else ''}` with
+for the Aigen field robot) and evaluated on held-out `field` episodes, on `field_dusk` (appearance shift: the
+same geometry, other textures, light and sky) and on `offroad` (geometry shift, stand-in for TartanGround).
+Produced by `depth-wm demo{' --quick' if quick else ''}` with
 configs/compare/demo.yaml. These are CPU-sized models trained for minutes on procedural scenes: the numbers
 show that the pipeline measures what the paper measures, they are not the paper's results.
 
