@@ -145,7 +145,8 @@ def test_monitor_api_matches_the_offline_surprise(tiny_rgb, untrained_policy):
     assert online[:3] == [None, None, None]
     frames = torch.stack([torch.from_numpy(i.frame).permute(2, 0, 1) for i in items[1:5]]).float()[None] / 255
     actions = torch.from_numpy(model.normalize_actions(np.stack([i.action for i in items[2:5]])))[None]
-    offline = model.policy.surprise(frames, model.policy.action_blocks(actions))
+    with torch.no_grad():
+        offline = model.policy.surprise(frames, model.policy.action_blocks(actions))
     assert online[4] == pytest.approx(float(offline[0]), rel=1e-4)
     with pytest.raises(Exception, match="episodes"):
         open_stream("dataset", str(tiny_rgb.root), episodes=[7])
