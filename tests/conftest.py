@@ -152,6 +152,23 @@ class PolicyKit:
         batch = torch.utils.data.default_collate(items)
         return self.preprocessor(batch)
 
+    def save_trained_like(self, folder) -> object:
+        """Save the policy as a training checkpoint would hold it: the zero-initialised RepLinear `branch_b`
+        and AdaLN-zero modulation weights made non-zero (so merging and conditioning matter), BatchNorm
+        statistics moved by one training forward, processors beside it. Returns the policy (train mode)."""
+        import torch
+
+        torch.manual_seed(0)
+        with torch.no_grad():
+            for name, p in self.policy.named_parameters():
+                if name.endswith("branch_b") or "adaLN_modulation" in name:
+                    p.normal_(std=0.05)
+        self.policy.train()
+        self.policy.forward(self.batch())
+        for part in (self.policy, self.preprocessor, self.postprocessor):
+            part.save_pretrained(folder)
+        return self.policy
+
 
 @pytest.fixture
 def policy_kit():

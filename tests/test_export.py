@@ -24,18 +24,8 @@ RGB = "observation.images.rgb"
 def trained_checkpoint(tiny_rgbd, policy_kit, tmp_path):
     """A training-style checkpoint folder whose RepLinear branches are non-zero (as after training)."""
     kit = policy_kit(tiny_rgbd)
-    policy = kit.policy
-    torch.manual_seed(0)
-    with torch.no_grad():
-        for name, p in policy.named_parameters():
-            if name.endswith("branch_b") or "adaLN_modulation" in name:  # zero at init
-                p.normal_(std=0.05)
-    policy.train()
-    policy.forward(kit.batch())  # move BatchNorm statistics away from their init
     folder = tmp_path / "run" / "checkpoints" / "000002" / "pretrained_model"
-    policy.save_pretrained(folder)
-    kit.preprocessor.save_pretrained(folder)
-    kit.postprocessor.save_pretrained(folder)
+    policy = kit.save_trained_like(folder)
     (tmp_path / "run" / "checkpoints" / "last").symlink_to("000002")
     return kit, policy.eval(), folder
 

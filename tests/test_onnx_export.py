@@ -11,18 +11,8 @@ ort = pytest.importorskip("onnxruntime", reason="needs the onnx extra: pip insta
 
 def test_onnx_frame_step_matches_the_merged_pytorch_policy(tiny_rgbd, policy_kit, tmp_path):
     kit = policy_kit(tiny_rgbd)
-    policy = kit.policy
-    torch.manual_seed(0)
-    with torch.no_grad():
-        for name, p in policy.named_parameters():
-            if name.endswith("branch_b") or "adaLN_modulation" in name:  # zero at init: make them matter
-                p.normal_(std=0.05)
-    policy.train()
-    policy.forward(kit.batch())  # BatchNorm running statistics away from their init
     checkpoint = tmp_path / "ckpt"
-    policy.save_pretrained(checkpoint)
-    kit.preprocessor.save_pretrained(checkpoint)
-    kit.postprocessor.save_pretrained(checkpoint)
+    policy = kit.save_trained_like(checkpoint)
 
     assert depth_wm(["export", str(checkpoint), str(tmp_path / "out"), "--onnx"]) == 0
     merged = DepthLewmPolicy.from_pretrained(tmp_path / "out").eval()
