@@ -285,13 +285,18 @@ class EvalModel:
         out = self.normalizer(create_transition(action=torch.as_tensor(actions, dtype=torch.float32)))
         return out[TransitionKey.ACTION].detach().cpu().float().numpy()
 
-    @torch.inference_mode()
-    def encode(self, images: torch.Tensor) -> torch.Tensor:
-        """(B, 3, H, W) uint8 or float [0, 1] -> (B, D) latents (resized to image_size when needed)."""
+    def _model_input(self, images: torch.Tensor) -> torch.Tensor:
+        """(B, 3, H, W) uint8 or float [0, 1] -> float [0, 1] on the model's device, resized to image_size."""
         x = images.to(self.device)
         x = x.float() / 255.0 if not x.is_floating_point() else x.float()
         if tuple(x.shape[-2:]) != self.image_size:
             x = F.interpolate(x, size=self.image_size, mode="bilinear", antialias=True, align_corners=False)
+        return x
+
+    @torch.inference_mode()
+    def encode(self, images: torch.Tensor) -> torch.Tensor:
+        """(B, 3, H, W) uint8 or float [0, 1] -> (B, D) latents (resized to image_size when needed)."""
+        x = self._model_input(images)
         return self.policy.encode(x[:, None])[:, 0].float().cpu()  # (B, 1, 3, H, W) -> (B, D)
 
     def architecture(self) -> str:
@@ -323,10 +328,7 @@ class EvalModel:
     @torch.inference_mode()
     def _encode_backbone(self, images: torch.Tensor) -> torch.Tensor:
         """(B, 3, H, W) uint8 or float [0, 1] -> (B, width) encoder outputs, before the projector."""
-        x = images.to(self.device)
-        x = x.float() / 255.0 if not x.is_floating_point() else x.float()
-        if tuple(x.shape[-2:]) != self.image_size:
-            x = F.interpolate(x, size=self.image_size, mode="bilinear", antialias=True, align_corners=False)
+        x = self._model_input(images)
         return self.policy.model.encoder(x).float().cpu()
 
     @torch.inference_mode()
