@@ -1,4 +1,4 @@
-"""Model parts: fused attention, causality, AdaLN-zero identity at init, RepLinear merge, projector BN."""
+"""Model parts: attention against the fused kernel, the ViT encoder, causality, AdaLN-zero identity at init, RepLinear merge, projector BN."""
 
 import pytest
 import torch
@@ -43,11 +43,48 @@ def test_default_config_has_paper_parameter_count():
 
 
 @pytest.mark.parametrize("causal", [False, True])
-def test_fused_attention_matches_reference(causal):
+def test_attention_matches_the_fused_kernel_with_and_without_gradients(causal):
     torch.manual_seed(0)
     attn = Attention(32, num_heads=4, head_dim=16, qkv_bias=not causal, causal=causal).eval()
+    x = torch.randn(3, 7, 32, requires_grad=True)
+    out = attn(x)  # CPU with gradients: the explicit product
+    ref = attn.reference_forward(x)  # F.scaled_dot_product_attention
+    torch.testing.assert_close(out, ref, rtol=1e-5, atol=1e-5)
+    g = torch.randn_like(out)
+    grads = torch.autograd.grad(out, [x, attn.qkv.weight], g)
+    ref_grads = torch.autograd.grad(ref, [x, attn.qkv.weight], g)
+    for a, b in zip(grads, ref_grads, strict=True):
+        torch.testing.assert_close(a, b, rtol=1e-5, atol=1e-5)
+    with torch.no_grad():  # the fused kernel's own path
+        torch.testing.assert_close(attn(x), ref, rtol=1e-5, atol=1e-5)
+
+
+def test_attention_for_the_first_queries_only_equals_the_full_outputs_first_rows():
+    torch.manual_seed(0)
+    attn = Attention(32, num_heads=4, head_dim=16, qkv_bias=True).eval()
     x = torch.randn(3, 7, 32)
-    torch.testing.assert_close(attn(x), attn.reference_forward(x), rtol=1e-5, atol=1e-5)
+    full = attn.reference_forward(x)
+    torch.testing.assert_close(attn(x, num_queries=1), full[:, :1], rtol=1e-5, atol=1e-5)
+    with torch.no_grad():
+        torch.testing.assert_close(attn(x, num_queries=2), full[:, :2], rtol=1e-5, atol=1e-5)
+
+
+def test_vit_encoder_equals_the_textbook_vit_it_shortcuts():
+    """Patch matmul instead of the convolution, and only the CLS row in the last block: same function."""
+    from lerobot_depth_wm.model.encoder import ViTEncoder
+
+    torch.manual_seed(0)
+    enc = ViTEncoder(image_size=28, patch_size=7, dim=32, depth=3, num_heads=2, mlp_dim=64).double()
+    for p in enc.parameters():  # non-trivial biases and embeddings
+        torch.nn.init.normal_(p, std=0.1) if p.ndim == 1 else None
+    images = torch.rand(2, 3, 28, 28, dtype=torch.double)
+    x = enc.patch_embed(enc.pixel_norm(images)).flatten(2).transpose(1, 2)  # the convolution
+    torch.testing.assert_close(enc.embed_patches(enc.pixel_norm(images)), x)
+    x = torch.cat([enc.cls_token.expand(2, -1, -1), x], dim=1) + enc.pos_embed
+    for block in enc.blocks:  # every token through every block
+        x = x + block.attn.reference_forward(block.norm1(x))
+        x = x + block.mlp(block.norm2(x))
+    torch.testing.assert_close(enc(images), enc.norm(x[:, 0]))
 
 
 def _predictor(rank=0):

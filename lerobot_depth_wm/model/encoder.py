@@ -7,6 +7,7 @@ the CLS token of the last layer, (n, width). The projector maps `width` to the l
 from __future__ import annotations
 
 import torch
+import torch.nn.functional as F
 from torch import Tensor, nn
 
 from lerobot_depth_wm.errors import ConfigError
@@ -38,8 +39,10 @@ class ViTBlock(nn.Module):
         self.norm2 = nn.LayerNorm(dim, eps=1e-6)
         self.mlp = Mlp(dim, mlp_dim)
 
-    def forward(self, x: Tensor) -> Tensor:
-        x = x + self.attn(self.norm1(x))
+    def forward(self, x: Tensor, num_queries: int | None = None) -> Tensor:
+        """(B, L, dim) -> (B, Lq, dim): `num_queries` keeps only the first Lq tokens' outputs (all L still
+        serve as keys and values), which is all the encoder's last block has to compute."""
+        x = x[:, :num_queries] + self.attn(self.norm1(x), num_queries)
         return x + self.mlp(self.norm2(x))
 
 
@@ -71,13 +74,22 @@ class ViTEncoder(nn.Module):
     def init_weights(self) -> None:
         init_transformer_weights_(self, self.pos_embed, self.cls_token)
 
+    def embed_patches(self, images: Tensor) -> Tensor:
+        """(n, 3, H, W) -> (n, P, dim): the patch convolution (kernel = stride = p) as one matmul over
+        flattened patches, the same linear map; oneDNN's bf16 convolution is ~10x slower than this on CPU."""
+        n, C, H, W = images.shape
+        p = self.patch_embed.kernel_size[0]
+        patches = images.view(n, C, H // p, p, W // p, p).permute(0, 2, 4, 1, 3, 5)  # (n, H/p, W/p, C, p, p)
+        patches = patches.reshape(n, (H // p) * (W // p), C * p * p)  # (n, P, C p p), row-major patches
+        return F.linear(patches, self.patch_embed.weight.flatten(1), self.patch_embed.bias)  # (n, P, dim)
+
     def forward(self, images: Tensor) -> Tensor:
         n = images.shape[0]
-        x = self.patch_embed(self.pixel_norm(images))  # (n, dim, H/p, W/p)
-        x = x.flatten(2).transpose(1, 2)  # (n, P, dim)
+        x = self.embed_patches(self.pixel_norm(images))  # (n, P, dim)
         x = torch.cat([self.cls_token.expand(n, -1, -1).to(x.dtype), x], dim=1) + self.pos_embed.to(x.dtype)  # (n, 1+P, dim)
-        for block in self.blocks:
+        for block in self.blocks[:-1]:
             x = block(x)
+        x = self.blocks[-1](x, num_queries=1)  # (n, 1, dim): only the CLS token is read from the last block
         return self.norm(x[:, 0])  # (n, dim): CLS token of the last layer
 
 

@@ -1,4 +1,4 @@
-"""Transformer parts shared by the ViT encoder and the predictor: fused multi-head attention and an MLP."""
+"""Transformer parts shared by the ViT encoder and the predictor: multi-head attention and an MLP."""
 
 from __future__ import annotations
 
@@ -8,7 +8,13 @@ from torch import Tensor, nn
 
 
 class Attention(nn.Module):
-    """Multi-head self-attention through `F.scaled_dot_product_attention` (flash / memory-efficient kernels).
+    """Multi-head self-attention, softmax(q k^T / sqrt(hd)) v.
+
+    It runs through `F.scaled_dot_product_attention` (flash / memory-efficient kernels), except when a CPU
+    pass needs gradients: there the explicit product is faster, because PyTorch's CPU flash kernel takes 1.5x
+    (fp32) to 5x (bf16) as long for forward + backward as two batched matmuls and a softmax (measured at
+    ViT-Tiny's shapes, benchmarks/RESULTS.md), and at these lengths (257 tokens at most) the (L, L) score
+    matrix is small. Without gradients (evaluation, the depth teacher) the flash kernel is the faster one.
 
     Args:
         dim: Token width.
@@ -40,25 +46,49 @@ class Attention(nn.Module):
         self.proj = nn.Linear(inner, dim)
         self.proj_drop = nn.Dropout(proj_drop)
 
-    def forward(self, x: Tensor) -> Tensor:
+    def forward(self, x: Tensor, num_queries: int | None = None) -> Tensor:
+        """(B, L, dim) -> (B, Lq, dim), Lq = num_queries or L.
+
+        `num_queries` computes the output of the first Lq tokens only (every token still serves as key and
+        value): the encoder reads nothing but the CLS token of its last block. Non-causal only.
+        """
         B, L, _ = x.shape
-        qkv = self.qkv(x).view(B, L, 3, self.num_heads, self.head_dim)  # (B, L, 3, h, hd)
-        q, k, v = qkv.permute(2, 0, 3, 1, 4).unbind(0)  # each (B, h, L, hd)
-        x = F.scaled_dot_product_attention(
-            q, k, v, dropout_p=self.attn_drop if self.training else 0.0, is_causal=self.causal
-        )  # (B, h, L, hd)
-        x = x.transpose(1, 2).reshape(B, L, self.num_heads * self.head_dim)  # (B, L, inner)
-        return self.proj_drop(self.proj(x))
+        h, hd = self.num_heads, self.head_dim
+        if num_queries is None:
+            q, k, v = self.qkv(x).view(B, L, 3, h, hd).permute(2, 0, 3, 1, 4).unbind(0)  # each (B, h, L, hd)
+        else:
+            assert not self.causal, "num_queries is for the encoder's last block (non-causal)"
+            inner = h * hd
+            w, b = self.qkv.weight, self.qkv.bias
+            q = F.linear(x[:, :num_queries], w[:inner], None if b is None else b[:inner])  # (B, Lq, inner)
+            q = q.view(B, num_queries, h, hd).transpose(1, 2)  # (B, h, Lq, hd)
+            kv = F.linear(x, w[inner:], None if b is None else b[inner:])  # (B, L, 2 inner)
+            k, v = kv.view(B, L, 2, h, hd).permute(2, 0, 3, 1, 4).unbind(0)  # each (B, h, L, hd)
+        drop = self.attn_drop if self.training else 0.0
+        if x.device.type == "cuda" or not torch.is_grad_enabled():
+            out = F.scaled_dot_product_attention(q, k, v, dropout_p=drop, is_causal=self.causal)  # (B, h, Lq, hd)
+        else:
+            out = self._explicit(q, k, v, drop)  # (B, h, Lq, hd)
+        out = out.transpose(1, 2).reshape(B, q.shape[2], h * hd)  # (B, Lq, inner)
+        return self.proj_drop(self.proj(out))
+
+    def _explicit(self, q: Tensor, k: Tensor, v: Tensor, drop: float) -> Tensor:
+        """softmax(q k^T / sqrt(hd)) v as two batched matmuls: (B, h, Lq, hd), (B, h, L, hd) x 2 -> (B, h, Lq, hd)."""
+        scores = (q * self.head_dim**-0.5) @ k.transpose(-2, -1)  # (B, h, Lq, L)
+        if self.causal:
+            L = k.shape[2]
+            future = torch.ones(L, L, dtype=torch.bool, device=q.device).triu(1)
+            scores = scores.masked_fill(future, float("-inf"))
+        weights = scores.softmax(-1)
+        if drop:
+            weights = F.dropout(weights, drop)
+        return weights.to(v.dtype) @ v
 
     def reference_forward(self, x: Tensor) -> Tensor:
-        """The same attention written out (softmax(q k^T / sqrt(d)) v), to test the fused path against."""
+        """The library's fused kernel (`F.scaled_dot_product_attention`) on any device, to test against."""
         B, L, _ = x.shape
         q, k, v = self.qkv(x).view(B, L, 3, self.num_heads, self.head_dim).permute(2, 0, 3, 1, 4).unbind(0)
-        scores = q @ k.transpose(-2, -1) / self.head_dim**0.5  # (B, h, L, L)
-        if self.causal:
-            future = torch.ones(L, L, dtype=torch.bool, device=x.device).triu(1)
-            scores = scores.masked_fill(future, float("-inf"))
-        x = (scores.softmax(-1) @ v).transpose(1, 2).reshape(B, L, -1)
+        x = F.scaled_dot_product_attention(q, k, v, is_causal=self.causal).transpose(1, 2).reshape(B, L, -1)
         return self.proj(x)
 
 
