@@ -2,8 +2,10 @@
 
 The teacher latents enter the loss only as detached targets, so their forward pass needs no autograd graph
 and no float32: it runs under `torch.inference_mode` and, where the hardware has fast bfloat16 matmuls
-(CUDA, CPUs with AMX tiles), under bfloat16 autocast. In float32 the teacher costs about a third of the
-student's forward + backward; inference mode + bf16 make it 2-3x cheaper (benchmarks/RESULTS.md).
+(CUDA, CPUs with AMX tiles), on a bfloat16 copy of the encoder's weights (cast once per pass, ~11 MB for
+ViT-Tiny; cheaper than autocast, which casts at every op and keeps float32 elementwise work). In float32 the
+teacher costs about a third of the student's forward + backward; inference mode + bf16 make it 2-4x cheaper
+(benchmarks/RESULTS.md).
 The result is cast to the student's dtype and leaves inference mode, so the loss can use it.
 """
 
@@ -14,6 +16,7 @@ from pathlib import Path
 
 import torch
 from torch import Tensor, nn
+from torch.func import functional_call
 
 
 @cache
@@ -26,7 +29,7 @@ def cpu_has_amx() -> bool:
 
 
 def teacher_autocast_dtype(setting: str, device: torch.device) -> torch.dtype | None:
-    """The autocast dtype of the teacher pass for `teacher_dtype` = setting on `device` (None = float32).
+    """The dtype of the teacher's encoder pass for `teacher_dtype` = setting on `device` (None = float32).
 
     "auto" picks bfloat16 on CUDA and on AMX CPUs; on other CPUs PyTorch's bf16 matmuls are ~10x slower
     than fp32 ones (benchmarks/RESULTS.md), so it stays float32 there.
@@ -44,20 +47,26 @@ def encode_teacher(
 ) -> Tensor:
     """(B, T, 3, H, W) teacher images -> (B, T, D) detached latents in `out_dtype`.
 
-    The encoder (nearly all of the FLOPs) runs in `dtype`; the projector gets its output in float32, as the
-    student's does: its BatchNorm centres the batch, and centring bf16 activations would cost precision.
+    The encoder (nearly all of the FLOPs) runs in `dtype`, weights and activations; the projector gets its
+    output in float32, as the student's does: its BatchNorm centres the batch, and centring bf16 activations
+    would cost precision.
 
     Args:
         model: The LeWorldModel whose encoder and projector the student uses (the SAME weights).
         images: Teacher images (the depth map as grayscale RGB, or any other teacher view), float in [0, 1].
         mask: (B, T) real frames (BatchNorm batch statistics); running statistics stay the student's.
-        dtype: Autocast dtype of the encoder (`teacher_autocast_dtype`), None for float32.
+        dtype: dtype of the encoder pass (`teacher_autocast_dtype`), None for float32.
         out_dtype: dtype of the returned latents (the student's).
     """
     model.check_images(images)
     B, T = images.shape[:2]
+    frames = images.flatten(0, 1)  # (B*T, 3, H, W)
     with torch.inference_mode():
-        with torch.autocast(images.device.type, dtype=dtype or torch.float32, enabled=dtype is not None):
-            h = model.encoder(images.flatten(0, 1))  # (B*T, width)
+        with torch.autocast(images.device.type, enabled=False):  # the encoder's precision is `dtype`, not the caller's
+            if dtype is None:
+                h = model.encoder(frames)  # (B*T, width)
+            else:
+                weights = {name: p.to(dtype) for name, p in model.encoder.named_parameters()}
+                h = functional_call(model.encoder, weights, (frames.to(dtype),))  # (B*T, width) in dtype
         z = model.projector(h.to(out_dtype), update_stats=False, mask=mask).view(B, T, -1)  # (B, T, D), inference tensor
     return z.to(out_dtype).clone()  # clone outside inference mode: a normal tensor the loss may save
