@@ -4,8 +4,10 @@ shared machine; the median is printed too).
 
   1. depth teacher   training samples/s of depth_reg (bf16 inference-mode teacher, `teacher_dtype=auto`)
                      and of depth_reg with the float32 teacher (the previous code path) vs vanilla
-  2. training step   samples/s at 224 px, fp32 and bf16 autocast, vs the LeWM reference figures
-                     recorded on this machine type (REFERENCE below)
+  2. training step   samples/s at 224 px, fp32 and bf16 autocast, vs the LeWM reference: measured in the
+                     same rounds with the reference's encoder (transformers `ViTModel`, built as LeWM's
+                     `vit_hf` builds it) in place of ours, and vs the figures recorded with the reference's
+                     whole public code on this machine type (REFERENCE below)
   4. deployment      RGB-only encode + predict of one frame, batch 1: PyTorch eager vs ONNX Runtime
                      (the `depth-wm export --onnx` graph), merged vs vanilla predictor
   5. planning        CEM latency, cem_samples x cem_iterations x cem_horizon of the config
@@ -60,8 +62,33 @@ def rounds(fns: dict, n: int, device: str) -> dict[str, tuple[float, float]]:
     return {k: (min(v), statistics.median(v)) for k, v in times.items()}
 
 
-def train_step_fn(cfg, batch_size: int, device: str, bf16: bool):
-    policy = DepthLewmPolicy(cfg).to(device).train()
+class ReferenceViT(torch.nn.Module):
+    """LeWM's encoder as its public code builds it: transformers `ViTModel` (ViT-Tiny: width 192, 12 layers,
+    3 heads, MLP 768; no pooler, no mask token), CLS token of `last_hidden_state` (after the final LayerNorm),
+    ImageNet normalisation in front as in its preprocessing. Same FLOPs and parameters as our ViTEncoder."""
+
+    def __init__(self, image_size: int, patch_size: int):
+        super().__init__()
+        from transformers import ViTConfig, ViTModel
+
+        from lerobot_depth_wm.model.encoder import PixelNormalize
+
+        config = ViTConfig(hidden_size=192, num_hidden_layers=12, num_attention_heads=3, intermediate_size=768,
+                           image_size=image_size, patch_size=patch_size)
+        self.vit = ViTModel(config, add_pooling_layer=False, use_mask_token=False)
+        self.pixel_norm = PixelNormalize()
+        self.image_size, self.out_dim = image_size, 192
+
+    def forward(self, images):
+        out = self.vit(pixel_values=self.pixel_norm(images), interpolate_pos_encoding=True)
+        return out.last_hidden_state[:, 0]
+
+
+def train_step_fn(cfg, batch_size: int, device: str, bf16: bool, reference_encoder: bool = False):
+    policy = DepthLewmPolicy(cfg)
+    if reference_encoder:
+        policy.model.encoder = ReferenceViT(cfg.image_size, cfg.patch_size)
+    policy = policy.to(device).train()
     opt = torch.optim.AdamW(policy.get_optim_params(), lr=cfg.optimizer_lr)
     batch = synthetic_batch(cfg, batch_size, device)
 
@@ -92,8 +119,12 @@ def bench_training(name: str, batch_size: int, device: str, precisions: list[str
         "depth_reg, fp32 teacher": dataclasses.replace(base, teacher_dtype="float32"),
     }
     print(f"\n[{name}] {base.image_size} px, patch {base.patch_size}, batch {batch_size}, {n} rounds")
+    reference = base.encoder_depth == 12 and base.embed_dim == 192  # ViT-Tiny: the reference's encoder applies
     for precision in precisions:
         fns = {k: train_step_fn(cfg, batch_size, device, precision == "bf16") for k, cfg in variants.items()}
+        if reference:
+            fns["vanilla, reference encoder"] = train_step_fn(variants["vanilla"], batch_size, device,
+                                                              precision == "bf16", reference_encoder=True)
         res = rounds(fns, n, device)
         rate = {k: batch_size / best for k, (best, _) in res.items()}
         for k, (best, med) in res.items():
@@ -102,9 +133,13 @@ def bench_training(name: str, batch_size: int, device: str, precisions: list[str
             f"  -> target 1 ({precision}): depth_reg / vanilla = {rate['depth_reg'] / rate['vanilla']:.2f}x "
             f"(fp32 teacher: {rate['depth_reg, fp32 teacher'] / rate['vanilla']:.2f}x; target >= 0.90x)"
         )
+        if reference:
+            side = rate["vanilla, reference encoder"]
+            print(f"  -> target 2 ({precision}): vanilla / same model with the reference's encoder, same rounds = "
+                  f"{rate['vanilla'] / side:.2f}x")
         ref = REFERENCE.get((name, precision)) if device == "cpu" else None
         if ref:
-            print(f"  -> target 2 ({precision}): vanilla / LeWM reference {ref} = {rate['vanilla'] / ref:.2f}x, "
+            print(f"  -> target 2 ({precision}): vanilla / LeWM reference recorded {ref} = {rate['vanilla'] / ref:.2f}x, "
                   f"depth_reg / reference = {rate['depth_reg'] / ref:.2f}x")
         if device.startswith("cuda") and precision == "bf16":
             flops = step_flops(variants["vanilla"], batch_size, device)
