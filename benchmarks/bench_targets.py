@@ -119,6 +119,10 @@ def bench_training(name: str, batch_size: int, device: str, precisions: list[str
         "depth_reg, fp32 teacher": dataclasses.replace(base, teacher_dtype="float32"),
     }
     print(f"\n[{name}] {base.image_size} px, patch {base.patch_size}, batch {batch_size}, {n} rounds")
+    flops = {k: step_flops(variants[k], batch_size, device) for k in ("vanilla", "depth_reg")}
+    print(f"  FLOPs per step: vanilla {flops['vanilla'] / 1e9:.1f} G, depth_reg {flops['depth_reg'] / 1e9:.1f} G: at equal "
+          f"FLOP rates depth_reg / vanilla = {flops['vanilla'] / flops['depth_reg']:.2f}x; 0.90x needs the teacher's pass "
+          f"to run {(flops['depth_reg'] / flops['vanilla'] - 1) / (1 / 0.9 - 1):.1f}x faster per FLOP than the student's step")
     reference = base.encoder_depth == 12 and base.embed_dim == 192  # ViT-Tiny: the reference's encoder applies
     for precision in precisions:
         fns = {k: train_step_fn(cfg, batch_size, device, precision == "bf16") for k, cfg in variants.items()}
@@ -142,9 +146,8 @@ def bench_training(name: str, batch_size: int, device: str, precisions: list[str
             print(f"  -> target 2 ({precision}): vanilla / LeWM reference recorded {ref} = {rate['vanilla'] / ref:.2f}x, "
                   f"depth_reg / reference = {rate['depth_reg'] / ref:.2f}x")
         if device.startswith("cuda") and precision == "bf16":
-            flops = step_flops(variants["vanilla"], batch_size, device)
             peak = next((v for k, v in GPU_PEAK_BF16_TFLOPS.items() if k in torch.cuda.get_device_name()), None)
-            achieved = flops * rate["vanilla"] / batch_size / 1e12
+            achieved = flops["vanilla"] * rate["vanilla"] / batch_size / 1e12
             mfu = f"{achieved / peak:.1%} of {peak:.0f} TFLOP/s" if peak else "peak unknown for this GPU"
             print(f"  -> MFU (vanilla, bf16): {achieved:.1f} TFLOP/s = {mfu}")
 
