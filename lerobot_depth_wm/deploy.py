@@ -1,0 +1,111 @@
+"""The RGB-only frame step at low latency on CPU: bf16 weights, compiled by torch.compile with frozen weights.
+
+    step = compiled_frame_step(policy)                 # merged policy (DepthLewmPolicy.from_pretrained(export))
+    latent, prediction = step(image, past_latents, action_blocks)   # float32 in, float32 out
+
+The same computation as `onnx_export.FrameStep` (encode the newest frame, predict the next latent), run by
+PyTorch's inductor: the weights are frozen into the graph as constants (`freezing`), so oneDNN / inductor's
+C++ GEMM templates use AMX bf16 micro-kernels with the bias, GELU and residual adds fused into them
+(`max_autotune`), and the elementwise ops between them become a few C++ loops. On a 2-core Xeon with AMX it
+runs one 224-px frame in about 10 ms against 25 ms for float32 eager PyTorch and 21 ms for ONNX Runtime
+(benchmarks/RESULTS.md, "Deployment latency (target 4)"). Compiling takes 1-3 minutes on such a machine,
+once per process (inductor's cache makes later starts faster).
+
+Precision: "bf16" (the default) holds the whole model in bfloat16 and differs from the float32 PyTorch
+policy by up to ~1e-2 in the latents (tested <= 2e-2); "fp32" keeps float32 (tested <= 1e-4) and is slower.
+Without a working C++ compiler (inductor's CPU backend needs one), or if compiling fails, the step warns and
+runs the same module eagerly, which computes the same numbers at eager speed.
+"""
+
+from __future__ import annotations
+
+import copy
+import time
+import warnings
+from collections.abc import Callable
+
+import torch
+from torch import Tensor, nn
+
+from lerobot_depth_wm.errors import ConfigError
+from lerobot_depth_wm.onnx_export import FrameStep, example_inputs
+
+PRECISIONS = {"bf16": torch.bfloat16, "fp32": torch.float32}
+TOLERANCE = {"bf16": 2e-2, "fp32": 1e-4}  # max abs difference to the float32 PyTorch policy (tests)
+
+
+class CastFrameStep(nn.Module):
+    """`FrameStep` over a copy of the model in `dtype`: float32 inputs and outputs, `dtype` inside."""
+
+    def __init__(self, model: nn.Module, dtype: torch.dtype):
+        super().__init__()
+        self.dtype = dtype
+        self.step = FrameStep(copy.deepcopy(model).to(dtype)).eval()
+
+    def forward(self, image: Tensor, past_latents: Tensor, action_blocks: Tensor) -> tuple[Tensor, Tensor]:
+        z, pred = self.step(image.to(self.dtype), past_latents.to(self.dtype), action_blocks.to(self.dtype))
+        return z.float(), pred.float()
+
+
+class DeployedStep:
+    """A callable frame step (inference mode) that records how it was built.
+
+    Attributes: precision ("bf16" / "fp32"), compiled (False when it fell back to eager), compile_s (seconds
+    the compilation took, including the first call), module (the eager CastFrameStep).
+    """
+
+    def __init__(self, module: CastFrameStep, fn: Callable, precision: str, compiled: bool, compile_s: float):
+        self.module, self._fn, self.precision, self.compiled, self.compile_s = module, fn, precision, compiled, compile_s
+
+    def __call__(self, image: Tensor, past_latents: Tensor, action_blocks: Tensor) -> tuple[Tensor, Tensor]:
+        with torch.inference_mode():
+            return self._fn(image, past_latents, action_blocks)
+
+
+def cpp_compiler_problem() -> str | None:
+    """Why inductor's CPU backend cannot compile here (no working C++ compiler), or None."""
+    try:
+        from torch._inductor import cpp_builder
+
+        cpp_builder.get_cpp_compiler()
+    except Exception as err:  # InvalidCxxCompiler, or an import problem on an unusual build
+        return f"{type(err).__name__}: {err}"
+    return None
+
+
+def compiled_frame_step(policy, precision: str = "bf16", compile: bool = True, max_autotune: bool = True) -> DeployedStep:
+    """The RGB-only frame step of a merged, eval-mode, CPU policy, compiled for batch-1 latency.
+
+    `compile=False` gives the eager module (the same numbers). `max_autotune` lets inductor benchmark its C++
+    GEMM templates against oneDNN per matmul shape (the faster choice; without it, compiling is quicker and
+    the step ~25 % slower). Compiles at once on example inputs of batch 1, so a failure shows here (and falls
+    back to eager with a warning) rather than at the first frame; other batch sizes recompile on first use.
+    """
+    if precision not in PRECISIONS:
+        raise ConfigError(f"precision={precision!r}: pick one of {sorted(PRECISIONS)}.")
+    if policy.config.encoder_type != "vit" or policy.model.state_encoder is not None:
+        raise ConfigError(
+            "The compiled frame step is the RGB-only ViT world model's; this policy has "
+            f"encoder_type={policy.config.encoder_type!r}, use_state={policy.config.use_state}."
+        )
+    if any(p.device.type != "cpu" for p in policy.parameters()):
+        raise ConfigError("compiled_frame_step is for CPU deployment: move the policy to the CPU first.")
+    module = CastFrameStep(policy.model, PRECISIONS[precision]).eval()
+    module.requires_grad_(False)
+    if not compile:
+        return DeployedStep(module, module, precision, compiled=False, compile_s=0.0)
+    problem = cpp_compiler_problem()
+    if problem is not None:
+        warnings.warn(f"compiled_frame_step: no C++ compiler for inductor ({problem}); running eagerly.", stacklevel=2)
+        return DeployedStep(module, module, precision, compiled=False, compile_s=0.0)
+    compiled = torch.compile(module, options={"freezing": True, "max_autotune": max_autotune})
+    start = time.perf_counter()
+    try:
+        with torch.inference_mode(), warnings.catch_warnings():
+            warnings.filterwarnings("ignore", message="TypedStorage is deprecated")  # inductor-internal
+            compiled(*example_inputs(policy.config, 1))
+    except Exception as err:  # a compiler that is there but fails (headers, linker, an inductor bug)
+        warnings.warn(f"compiled_frame_step: compiling failed ({type(err).__name__}: {err}); running eagerly.",
+                      stacklevel=2)
+        return DeployedStep(module, module, precision, compiled=False, compile_s=0.0)
+    return DeployedStep(module, compiled, precision, compiled=True, compile_s=time.perf_counter() - start)

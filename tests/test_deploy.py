@@ -1,0 +1,75 @@
+"""The compiled low-latency frame step computes what the merged float32 PyTorch policy does, within its precision's
+tolerance (bf16 <= 2e-2, fp32 <= 1e-4), compiled or not, and runs eagerly where no C++ compiler exists."""
+
+import pytest
+import torch
+
+from lerobot_depth_wm import DepthLewmPolicy
+from lerobot_depth_wm import deploy
+from lerobot_depth_wm.cli import main as depth_wm
+
+
+@pytest.fixture
+def exported(tiny_rgbd, policy_kit, tmp_path):
+    """(merged policy loaded from `depth-wm export`, real inputs of one frame step, their fp32 outputs)."""
+    kit = policy_kit(tiny_rgbd)
+    kit.save_trained_like(tmp_path / "ckpt")
+    assert depth_wm(["export", str(tmp_path / "ckpt"), str(tmp_path / "out")]) == 0
+    merged = DepthLewmPolicy.from_pretrained(tmp_path / "out").eval()
+    batch = kit.batch([0, 5, 20])  # real clips: (3, 4, 3, 32, 32) frames
+    frames, blocks = batch["observation.images.rgb"], merged.action_blocks(batch["action"])
+    N = merged.config.history_size
+    with torch.no_grad():
+        z = merged.encode(frames[:, :N])
+        prediction = merged.predict(z, blocks)[:, -1]
+    inputs = (frames[:, N - 1], z[:, : N - 1], blocks)
+    assert prediction.abs().max() > 1e-2  # a real signal, not two zeros agreeing
+    return merged, inputs, (z[:, -1], prediction)
+
+
+def _max_diff(outputs, reference) -> float:
+    assert all(o.dtype == torch.float32 and o.shape == r.shape for o, r in zip(outputs, reference, strict=True))
+    return max(float((o - r).abs().max()) for o, r in zip(outputs, reference, strict=True))
+
+
+@pytest.mark.parametrize("precision", ["fp32", "bf16"])
+def test_eager_step_matches_the_fp32_policy_within_its_tolerance(exported, precision):
+    merged, inputs, reference = exported
+    step = deploy.compiled_frame_step(merged, precision, compile=False)
+    assert not step.compiled
+    assert _max_diff(step(*inputs), reference) <= deploy.TOLERANCE[precision]
+
+
+@pytest.mark.slow  # compiling with max_autotune takes ~40 s on 2 cores
+@pytest.mark.skipif(deploy.cpp_compiler_problem() is not None, reason="inductor needs a C++ compiler")
+def test_compiled_bf16_step_matches_the_fp32_policy(exported):
+    merged, inputs, reference = exported
+    step = deploy.compiled_frame_step(merged, "bf16", max_autotune=True)
+    assert step.compiled and step.compile_s > 0
+    for i in range(len(reference[0])):  # batch 1, the size it was compiled for
+        one = tuple(t[i : i + 1] for t in inputs)
+        assert _max_diff(step(*one), tuple(r[i : i + 1] for r in reference)) <= deploy.TOLERANCE["bf16"]
+
+
+def test_without_a_cpp_compiler_the_step_warns_and_runs_eagerly(exported, monkeypatch):
+    merged, inputs, reference = exported
+    monkeypatch.setattr(deploy, "cpp_compiler_problem", lambda: "InvalidCxxCompiler: none found")
+    with pytest.warns(UserWarning, match="no C\\+\\+ compiler"):
+        step = deploy.compiled_frame_step(merged, "bf16")
+    assert not step.compiled
+    assert _max_diff(step(*inputs), reference) <= deploy.TOLERANCE["bf16"]
+
+
+def test_a_failing_compile_falls_back_to_eager(exported, monkeypatch):
+    merged, inputs, reference = exported
+
+    def broken(module, **kwargs):
+        def fail(*args):
+            raise RuntimeError("linker said no")
+        return fail
+
+    monkeypatch.setattr(torch, "compile", broken)
+    with pytest.warns(UserWarning, match="compiling failed"):
+        step = deploy.compiled_frame_step(merged, "fp32")
+    assert not step.compiled
+    assert _max_diff(step(*inputs), reference) <= deploy.TOLERANCE["fp32"]
