@@ -6,8 +6,10 @@ shared machine; the median is printed too).
                      and of depth_reg with the float32 teacher (the previous code path) vs vanilla
   2. training step   samples/s at 224 px, fp32 and bf16 autocast, vs the LeWM reference figures
                      recorded on this machine type (REFERENCE below)
-  4. deployment      RGB-only encode + predict of one frame, batch 1: PyTorch eager vs ONNX Runtime
-                     (the `depth-wm export --onnx` graph), merged vs vanilla predictor
+  4. deployment      RGB-only encode + predict of one frame, batch 1: PyTorch eager fp32 / bf16, the
+                     compiled bf16 / fp32 step (lerobot_depth_wm/deploy.py; ~2-4 min to compile on 2 cores),
+                     ONNX Runtime (the `depth-wm export --onnx` graph), each with its difference to fp32;
+                     merged vs vanilla predictor
   5. planning        CEM latency, cem_samples x cem_iterations x cem_horizon of the config
 
     python benchmarks/bench_targets.py                  # CPU: 224 px batch 8 and 64 px batch 32 (~10 min)
@@ -32,6 +34,7 @@ from torch.utils.flop_counter import FlopCounterMode
 from bench_train import has_amx, load_config, synthetic_batch, sync
 
 from lerobot_depth_wm import DepthLewmPolicy
+from lerobot_depth_wm.deploy import compiled_frame_step
 from lerobot_depth_wm.export import merge_policy
 from lerobot_depth_wm.onnx_export import FrameStep, example_inputs, export_onnx
 from lerobot_depth_wm.planning import cem_plan
@@ -116,6 +119,8 @@ def bench_training(name: str, batch_size: int, device: str, precisions: list[str
 
 @torch.no_grad()
 def bench_deployment(name: str, device: str, n: int) -> None:
+    """Every kept deployment path of the frame step, timed in the same rounds, with its max abs difference
+    (latent, prediction) to float32 eager PyTorch on the same inputs."""
     cfg = load_config(name, device)
     policy = DepthLewmPolicy(cfg).eval()
     for pname, p in policy.named_parameters():  # trained-looking branches and gates (zero at init)
@@ -124,9 +129,15 @@ def bench_deployment(name: str, device: str, n: int) -> None:
     merged = merge_policy(policy).to(device)
     vanilla = DepthLewmPolicy(dataclasses.replace(cfg, replinear_rank=0)).to(device).eval()
     x = [t.to(device) for t in example_inputs(cfg, 1)]
-    fns = {"pytorch fp32": lambda: FrameStep(merged.model)(*x)}
-    fns["pytorch bf16 autocast"] = lambda: _autocast(device, FrameStep(merged.model), x)
+    reference = FrameStep(merged.model).eval()
+    paths = {"pytorch fp32 eager": reference}
     if device == "cpu":
+        paths["pytorch bf16 eager"] = compiled_frame_step(merged, "bf16", compile=False)
+        for precision in ("bf16", "fp32"):
+            step = compiled_frame_step(merged, precision)
+            if step.compiled:
+                paths[f"compiled {precision} (inductor)"] = step
+                print(f"  compiled {precision} frame step (freezing, max_autotune): {step.compile_s:.0f} s to compile")
         try:
             import onnxruntime as ort
         except ImportError:
@@ -134,18 +145,30 @@ def bench_deployment(name: str, device: str, n: int) -> None:
         else:
             with tempfile.TemporaryDirectory() as tmp:
                 path = export_onnx(merged, Path(tmp) / "model.onnx")
-                options = ort.SessionOptions()
+                options = ort.SessionOptions()  # graph_optimization_level ORT_ENABLE_ALL is the default
                 options.intra_op_num_threads = torch.get_num_threads()
                 session = ort.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
             feeds = dict(zip(("image", "past_latents", "action_blocks"), (t.numpy() for t in x), strict=True))
-            fns["onnxruntime fp32"] = lambda: session.run(None, feeds)
-    res = rounds(fns, n, device)
+            paths["onnxruntime fp32"] = lambda *_: tuple(torch.from_numpy(a) for a in session.run(None, feeds))
+    else:
+        paths["pytorch bf16 autocast"] = lambda *a: _autocast(device, reference, a)
+    expected = reference(*x)
+    diff = {k: max(float((o.float() - r).abs().max()) for o, r in zip(step(*x), expected, strict=True))
+            for k, step in paths.items()}
+    res = rounds({k: (lambda step=step: step(*x)) for k, step in paths.items()}, n, device)
     print(f"\n[{name}] encode + predict one {cfg.image_size}-px frame, batch 1, {n} rounds")
     for k, (best, med) in res.items():
-        print(f"  {k:24s} {best * 1e3:8.1f} ms (median {med * 1e3:.1f})")
+        print(f"  {k:28s} {best * 1e3:8.1f} ms (median {med * 1e3:.1f})  max |diff| to fp32 eager {diff[k]:.1e}")
     if name == "depth_lewm_paper" and device == "cpu":
-        best = min(b for b, _ in res.values())
-        print(f"  -> target 4: best {best * 1e3:.1f} ms (target <= 10 ms; LeWM reference {REFERENCE['frame_ms_fp32']} ms fp32)")
+        best = min(res, key=lambda k: res[k][0])
+        print(f"  -> target 4: best {res[best][0] * 1e3:.1f} ms, {best} (target <= 10 ms; "
+              f"LeWM reference {REFERENCE['frame_ms_fp32']} ms fp32)")
+    m = merged.model
+    z = m.projector(m.encoder(x[0])).view(1, -1)
+    history = torch.cat([x[1], z[:, None]], dim=1)
+    parts = rounds({"encoder + projector": lambda: m.projector(m.encoder(x[0])),
+                    "condition + predictor": lambda: m.predictor(history, m.condition(x[2]))}, n, device)
+    print("  fp32 eager parts: " + ", ".join(f"{k} {b * 1e3:.1f} ms" for k, (b, _) in parts.items()))
     latents = torch.randn(16, cfg.history_size, cfg.embed_dim, device=device)
     blocks = torch.randn(16, cfg.history_size, cfg.frameskip * cfg.action_dim, device=device)
     pred = rounds({k: (lambda m=m: m.predict(latents, blocks)) for k, m in

@@ -98,7 +98,9 @@ def compiled_frame_step(policy, precision: str = "bf16", compile: bool = True, m
     if problem is not None:
         warnings.warn(f"compiled_frame_step: no C++ compiler for inductor ({problem}); running eagerly.", stacklevel=2)
         return DeployedStep(module, module, precision, compiled=False, compile_s=0.0)
-    compiled = torch.compile(module, options={"freezing": True, "max_autotune": max_autotune})
+    options = {"freezing": True, "max_autotune": max_autotune,
+               "autotune_num_choices_displayed": 0, "max_autotune_report_choices_stats": False}  # no tables on stderr
+    compiled = torch.compile(module, options=options)
     start = time.perf_counter()
     try:
         with torch.inference_mode(), warnings.catch_warnings():
