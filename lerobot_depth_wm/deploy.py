@@ -6,7 +6,8 @@
 The same computation as `onnx_export.FrameStep` (encode the newest frame, predict the next latent), run by
 PyTorch's inductor: the weights are frozen into the graph as constants (`freezing`), so oneDNN / inductor's
 C++ GEMM templates use AMX bf16 micro-kernels with the bias, GELU and residual adds fused into them
-(`max_autotune`), and the elementwise ops between them become a few C++ loops. On a 2-core Xeon with AMX it
+(`max_autotune`), the elementwise ops between them become a few C++ loops, and a C++ wrapper calls the
+kernels one after the other without going back to Python (`cpp_wrapper`, ~10 % at batch 1). On a 2-core Xeon with AMX it
 runs one 224-px frame in about 10 ms against 25 ms for float32 eager PyTorch and 21 ms for ONNX Runtime
 (benchmarks/RESULTS.md, "Deployment latency (target 4)"). Compiling takes 1-3 minutes on such a machine,
 once per process (inductor's cache makes later starts faster).
@@ -98,7 +99,7 @@ def compiled_frame_step(policy, precision: str = "bf16", compile: bool = True, m
     if problem is not None:
         warnings.warn(f"compiled_frame_step: no C++ compiler for inductor ({problem}); running eagerly.", stacklevel=2)
         return DeployedStep(module, module, precision, compiled=False, compile_s=0.0)
-    options = {"freezing": True, "max_autotune": max_autotune,
+    options = {"freezing": True, "max_autotune": max_autotune, "cpp_wrapper": True,  # no Python between kernels
                "autotune_num_choices_displayed": 0, "max_autotune_report_choices_stats": False}  # no tables on stderr
     compiled = torch.compile(module, options=options)
     start = time.perf_counter()
