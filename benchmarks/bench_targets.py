@@ -48,13 +48,17 @@ REFERENCE = {
 GPU_PEAK_BF16_TFLOPS = {"H100": 989.0, "H200": 989.0, "A100": 312.0}  # dense, from the vendors' data sheets
 
 
-def rounds(fns: dict, n: int, device: str) -> dict[str, tuple[float, float]]:
-    """Run every fn once per round, `n` rounds (after one warm-up round); (best, median) seconds per fn."""
+def rounds(fns: dict, n: int, device: str, gap: float = 0.0) -> dict[str, tuple[float, float]]:
+    """Run every fn once per round, `n` rounds (after one warm-up round); (best, median) seconds per fn.
+
+    `gap` seconds of idle before each timed call: ONNX Runtime's worker threads keep spinning for a while after
+    a run returns, which would otherwise be charged to whatever runs next in the round."""
     for fn in fns.values():
         fn()
     times = {k: [] for k in fns}
     for _ in range(n):
         for k, fn in fns.items():
+            time.sleep(gap)
             sync(device)
             t0 = time.perf_counter()
             fn()
@@ -155,7 +159,7 @@ def bench_deployment(name: str, device: str, n: int) -> None:
     expected = reference(*x)
     diff = {k: max(float((o.float() - r).abs().max()) for o, r in zip(step(*x), expected, strict=True))
             for k, step in paths.items()}
-    res = rounds({k: (lambda step=step: step(*x)) for k, step in paths.items()}, n, device)
+    res = rounds({k: (lambda step=step: step(*x)) for k, step in paths.items()}, n, device, gap=0.05)
     print(f"\n[{name}] encode + predict one {cfg.image_size}-px frame, batch 1, {n} rounds")
     for k, (best, med) in res.items():
         print(f"  {k:28s} {best * 1e3:8.1f} ms (median {med * 1e3:.1f})  max |diff| to fp32 eager {diff[k]:.1e}")
@@ -167,7 +171,7 @@ def bench_deployment(name: str, device: str, n: int) -> None:
     z = m.projector(m.encoder(x[0])).view(1, -1)
     history = torch.cat([x[1], z[:, None]], dim=1)
     parts = rounds({"encoder + projector": lambda: m.projector(m.encoder(x[0])),
-                    "condition + predictor": lambda: m.predictor(history, m.condition(x[2]))}, n, device)
+                    "condition + predictor": lambda: m.predictor(history, m.condition(x[2]))}, n, device, gap=0.05)
     print("  fp32 eager parts: " + ", ".join(f"{k} {b * 1e3:.1f} ms" for k, (b, _) in parts.items()))
     latents = torch.randn(16, cfg.history_size, cfg.embed_dim, device=device)
     blocks = torch.randn(16, cfg.history_size, cfg.frameskip * cfg.action_dim, device=device)
