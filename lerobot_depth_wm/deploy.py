@@ -7,10 +7,12 @@ The same computation as `onnx_export.FrameStep` (encode the newest frame, predic
 PyTorch's inductor: the weights are frozen into the graph as constants (`freezing`), so oneDNN / inductor's
 C++ GEMM templates use AMX bf16 micro-kernels with the bias, GELU and residual adds fused into them
 (`max_autotune`), the elementwise ops between them become a few C++ loops, and a C++ wrapper calls the
-kernels one after the other without going back to Python (`cpp_wrapper`, ~10 % at batch 1). On a 2-core Xeon with AMX it
-runs one 224-px frame in about 10 ms against 25 ms for float32 eager PyTorch and 21 ms for ONNX Runtime
-(benchmarks/RESULTS.md, "Deployment latency (target 4)"). Compiling takes 1-3 minutes on such a machine,
-once per process (inductor's cache makes later starts faster).
+kernels one after the other without going back to Python (`cpp_wrapper`, 3-14 % at batch 1). On a 2-core Xeon with AMX it
+runs one 224-px frame in 10.6 ms (best round, lightly shared) against 20 ms for eager bf16 in the same rounds,
+25 ms for float32 eager PyTorch and 21 ms for ONNX Runtime on a quiet machine (benchmarks/RESULTS.md,
+"Deployment latency (target 4)"). Compiling takes 0.5-2 minutes on such a machine, once per process
+(inductor's cache makes later starts faster); max_autotune times its kernel choices while compiling, so
+compile on a quiet machine.
 
 Precision: "bf16" (the default) holds the whole model in bfloat16 and differs from the float32 PyTorch
 policy by up to ~1e-2 in the latents (tested <= 2e-2); "fp32" keeps float32 (tested <= 1e-4) and is slower.
