@@ -8,9 +8,9 @@ PyTorch's inductor: the weights are frozen into the graph as constants (`freezin
 C++ GEMM templates use AMX bf16 micro-kernels with the bias, GELU and residual adds fused into them
 (`max_autotune`), the elementwise ops between them become a few C++ loops, and a C++ wrapper calls the
 kernels one after the other without going back to Python (`cpp_wrapper`, 3-14 % at batch 1). On a 2-core Xeon with AMX it
-runs one 224-px frame in 10.6 ms (best round, lightly shared) against 20 ms for eager bf16 in the same rounds,
-25 ms for float32 eager PyTorch and 21 ms for ONNX Runtime on a quiet machine (benchmarks/RESULTS.md,
-"Deployment latency (target 4)"). Compiling takes 0.5-2 minutes on such a machine, once per process
+runs one 224-px frame in 14.8 ms (best of 100 back-to-back calls, compiled and run on a quiet machine; 17.6 ms
+with the machine idle between frames) against 22-25 ms for eager bf16, 29 ms for float32 eager PyTorch and
+24 ms for ONNX Runtime (benchmarks/RESULTS.md, the table at the top and "Deployment latency (target 4)"). Compiling takes 0.5-2 minutes on such a machine, once per process
 (inductor's cache makes later starts faster); max_autotune times its kernel choices while compiling, so
 compile on a quiet machine.
 
