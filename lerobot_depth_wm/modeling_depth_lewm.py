@@ -35,7 +35,7 @@ from lerobot_depth_wm.distributed import global_share, world_size
 from lerobot_depth_wm.errors import BatchError, CheckpointError
 from lerobot_depth_wm.losses import SIGReg, depth_alignment_loss, prediction_loss
 from lerobot_depth_wm.model.replinear import is_branch_key, merged_state_dict
-from lerobot_depth_wm.model.teacher import encode_teacher, teacher_autocast_dtype
+from lerobot_depth_wm.model.teacher import encode_teacher, teacher_pass_dtype
 from lerobot_depth_wm.model.teacher_view import grayscale_view
 from lerobot_depth_wm.model.world_model import LeWorldModel
 from lerobot_depth_wm.planning import cem_plan
@@ -197,7 +197,7 @@ class DepthLewmPolicy(PreTrainedPolicy):
             teacher, teacher_valid = self._teacher_view(batch, rgb, frame_valid)  # (B, T, 3, H, W), (B, T)
             # Teacher branch: stop-gradient, BatchNorm running stats untouched, inference mode (bf16 where fast).
             z_teacher = encode_teacher(
-                self.model, teacher, teacher_valid, teacher_autocast_dtype(cfg.teacher_dtype, rgb.device), z.dtype
+                self.model, teacher, teacher_valid, teacher_pass_dtype(cfg.teacher_dtype, rgb.device), z.dtype
             )
             terms[f"{cfg.aux_teacher}_loss"] = depth_alignment_loss(z, z_teacher, teacher_valid)
             counts[f"{cfg.aux_teacher}_loss"] = teacher_valid.sum()

@@ -225,14 +225,14 @@ def test_grayscale_teacher_trains_without_depth_and_is_the_frames_luma(tiny_rgb,
 
 
 def test_bf16_teacher_gives_the_float32_teachers_loss_within_bf16_rounding(tiny_rgbd, policy_kit):
-    from lerobot_depth_wm.model.teacher import teacher_autocast_dtype
+    from lerobot_depth_wm.model.teacher import teacher_pass_dtype
 
     torch.manual_seed(0)  # the size of the rounding effect depends on the weights: fix them
     kit = policy_kit(tiny_rgbd, teacher_dtype="float32")
     policy = kit.policy.train()
     batch = kit.batch([0, 3, 5, 20])
     cpu = torch.device("cpu")
-    assert teacher_autocast_dtype("float32", cpu) is None and teacher_autocast_dtype("bfloat16", cpu) is torch.bfloat16
+    assert teacher_pass_dtype("float32", cpu) is None and teacher_pass_dtype("bfloat16", cpu) is torch.bfloat16
     last_mlp = []  # outputs of the encoder's last linear layer: RGB, teacher, RGB, teacher
     handle = policy.model.encoder.blocks[-1].mlp.fc2.register_forward_hook(lambda m, args, out: last_mlp.append(out))
     _, exact = policy.forward(batch)

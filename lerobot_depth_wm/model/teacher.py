@@ -28,7 +28,7 @@ def cpu_has_amx() -> bool:
         return False
 
 
-def teacher_autocast_dtype(setting: str, device: torch.device) -> torch.dtype | None:
+def teacher_pass_dtype(setting: str, device: torch.device) -> torch.dtype | None:
     """The dtype of the teacher's encoder pass for `teacher_dtype` = setting on `device` (None = float32).
 
     "auto" picks bfloat16 on CUDA and on AMX CPUs; on other CPUs PyTorch's bf16 matmuls are ~10x slower
@@ -55,7 +55,7 @@ def encode_teacher(
         model: The LeWorldModel whose encoder and projector the student uses (the SAME weights).
         images: Teacher images (the depth map as grayscale RGB, or any other teacher view), float in [0, 1].
         mask: (B, T) real frames (BatchNorm batch statistics); running statistics stay the student's.
-        dtype: dtype of the encoder pass (`teacher_autocast_dtype`), None for float32.
+        dtype: dtype of the encoder pass (`teacher_pass_dtype`), None for float32.
         out_dtype: dtype of the returned latents (the student's).
     """
     model.check_images(images)
