@@ -35,6 +35,8 @@ from torch.utils.flop_counter import FlopCounterMode
 
 from bench_train import has_amx, load_config, synthetic_batch, sync
 
+from lerobot.optim import AdamWConfig
+
 from lerobot_depth_wm import DepthLewmPolicy
 from lerobot_depth_wm.deploy import compiled_frame_step
 from lerobot_depth_wm.export import merge_policy
@@ -91,12 +93,18 @@ class ReferenceViT(torch.nn.Module):
         return out.last_hidden_state[:, 0]
 
 
-def train_step_fn(cfg, batch_size: int, device: str, bf16: bool, reference_encoder: bool = False):
+def train_step_fn(cfg, batch_size: int, device: str, bf16: bool, reference_encoder: bool = False,
+                  foreach_adamw: bool = False):
+    """One lerobot-train update: forward, backward, clip, the policy's optimizer preset (fused AdamW), or with
+    `foreach_adamw` LeRobot's `adamw` (PyTorch's default multi-tensor AdamW) as the previous release built it."""
     policy = DepthLewmPolicy(cfg)
     if reference_encoder:
         policy.model.encoder = ReferenceViT(cfg.image_size, cfg.patch_size)
     policy = policy.to(device).train()
-    opt = torch.optim.AdamW(policy.get_optim_params(), lr=cfg.optimizer_lr)
+    preset = cfg.get_optimizer_preset()
+    if foreach_adamw:
+        preset = AdamWConfig(lr=preset.lr, betas=preset.betas, eps=preset.eps, weight_decay=preset.weight_decay)
+    opt = preset.build(policy.get_optim_params())
     batch = synthetic_batch(cfg, batch_size, device)
 
     def step():
@@ -136,14 +144,18 @@ def bench_training(name: str, batch_size: int, device: str, precisions: list[str
         if reference:
             fns["vanilla, reference encoder"] = train_step_fn(variants["vanilla"], batch_size, device,
                                                               precision == "bf16", reference_encoder=True)
+        fns["vanilla, foreach AdamW"] = train_step_fn(variants["vanilla"], batch_size, device, precision == "bf16",
+                                                      foreach_adamw=True)
         res = rounds(fns, n, device)
         rate = {k: batch_size / best for k, (best, _) in res.items()}
         for k, (best, med) in res.items():
-            print(f"  train {precision:4s} {k:24s} {rate[k]:8.2f} samples/s (median {batch_size / med:.2f})")
+            print(f"  train {precision:4s} {k:26s} {rate[k]:8.2f} samples/s (median {batch_size / med:.2f})")
         print(
             f"  -> target 1 ({precision}): depth_reg / vanilla = {rate['depth_reg'] / rate['vanilla']:.2f}x "
             f"(fp32 teacher: {rate['depth_reg, fp32 teacher'] / rate['vanilla']:.2f}x; target >= 0.90x)"
         )
+        print(f"  -> fused AdamW (the preset) / LeRobot's default foreach AdamW, vanilla: "
+              f"{rate['vanilla'] / rate['vanilla, foreach AdamW']:.2f}x")
         if reference:
             side = rate["vanilla, reference encoder"]
             print(f"  -> target 2 ({precision}): vanilla / same model with the reference's encoder, same rounds = "

@@ -16,7 +16,7 @@ from torch.optim.lr_scheduler import LambdaLR
 
 from lerobot.configs import NormalizationMode, PreTrainedConfig
 from lerobot.configs.types import FeatureType
-from lerobot.optim import AdamWConfig, LRSchedulerConfig
+from lerobot.optim import AdamWConfig, LRSchedulerConfig, OptimizerConfig
 from lerobot.utils.constants import ACTION, OBS_STATE
 
 from lerobot_depth_wm.errors import ConfigError
@@ -58,6 +58,20 @@ class LewmCosineSchedulerConfig(LRSchedulerConfig):
             return max(0.0, 0.5 * (1.0 + math.cos(math.pi * min(1.0, progress))))
 
         return LambdaLR(optimizer, lr_lambda, -1)
+
+
+@OptimizerConfig.register_subclass("lewm_adamw")
+@dataclass
+class LewmAdamWConfig(AdamWConfig):
+    """LeRobot's AdamW with PyTorch's fused kernel: one pass over all parameters per step.
+
+    LeRobot's `adamw` builds PyTorch's default (multi-tensor "foreach") AdamW, which walks the ~250 parameter
+    tensors of this model in several element-wise passes; the fused kernel does the same update in one (on a
+    2-core CPU 13 ms against 44.5 ms per step, 2-9 % of a training step; benchmarks/RESULTS.md). Same
+    update up to float rounding. `fused` is passed to `torch.optim.AdamW` as LeRobot passes every field.
+    """
+
+    fused: bool = True
 
 
 @PreTrainedConfig.register_subclass("depth_lewm")
@@ -327,8 +341,8 @@ class DepthLewmConfig(PreTrainedConfig):
     def reward_delta_indices(self) -> None:
         return None
 
-    def get_optimizer_preset(self) -> AdamWConfig:
-        return AdamWConfig(
+    def get_optimizer_preset(self) -> LewmAdamWConfig:
+        return LewmAdamWConfig(
             lr=self.optimizer_lr,
             betas=self.optimizer_betas,
             weight_decay=self.optimizer_weight_decay,

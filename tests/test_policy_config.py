@@ -66,7 +66,7 @@ def test_registered_and_paper_defaults():
 def test_optimizer_and_scheduler_presets_follow_lewm():
     cfg = DepthLewmConfig(device="cpu")
     opt = cfg.get_optimizer_preset()
-    assert isinstance(opt, AdamWConfig)
+    assert isinstance(opt, AdamWConfig) and opt.type == "lewm_adamw"
     assert (opt.lr, opt.weight_decay, opt.grad_clip_norm) == (5e-5, 1e-3, 1.0)
     sched_cfg = cfg.get_scheduler_preset()
     assert isinstance(sched_cfg, LewmCosineSchedulerConfig) and sched_cfg.type == "lewm_cosine"
@@ -153,3 +153,25 @@ def test_shipped_configs_parse(name):
         assert {k: getattr(cfg, k) for k in PAPER_DEFAULTS if k not in ("depth_weight", "replinear_rank")} == {
             k: v for k, v in PAPER_DEFAULTS.items() if k not in ("depth_weight", "replinear_rank")
         }
+
+
+def test_fused_adamw_preset_makes_the_same_updates_as_lerobots_adamw():
+    """The preset builds PyTorch's fused AdamW, and over a few steps it moves the parameters as LeRobot's default
+    (foreach) AdamW with the same hyper-parameters does, to float32 rounding."""
+    preset = DepthLewmConfig(device="cpu").get_optimizer_preset()
+    generator = torch.Generator().manual_seed(0)
+    init = [torch.randn(shape, generator=generator) for shape in ((64, 32), (32,), (7,))]
+    grads = [[torch.randn(t.shape, generator=generator) for t in init] for _ in range(5)]
+    lerobot_default = AdamWConfig(lr=preset.lr, betas=preset.betas, eps=preset.eps, weight_decay=preset.weight_decay)
+    params = {}
+    for name, cfg in (("fused", preset), ("default", lerobot_default)):
+        params[name] = [torch.nn.Parameter(t.clone()) for t in init]
+        optimizer = cfg.build(params[name])
+        assert bool(optimizer.param_groups[0]["fused"]) is (name == "fused")  # None: foreach
+        for step_grads in grads:
+            for p, g in zip(params[name], step_grads, strict=True):
+                p.grad = g.clone()
+            optimizer.step()
+    for fused, default, start in zip(params["fused"], params["default"], init, strict=True):
+        assert not torch.equal(fused, start)  # it did move
+        torch.testing.assert_close(fused, default, rtol=0, atol=1e-6)

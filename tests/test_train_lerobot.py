@@ -54,6 +54,8 @@ def test_lerobot_train_depth_lewm_trains_saves_and_resumes(make_dataset, tmp_pat
     ckpt = out / "checkpoints" / "000002" / "pretrained_model"
     config = json.loads((ckpt / "config.json").read_text())
     assert config["type"] == "depth_lewm" and config["replinear_rank"] == 16 and config["image_size"] == 32
+    optimizer = json.loads((ckpt / "train_config.json").read_text())["optimizer"]
+    assert optimizer["type"] == "lewm_adamw" and optimizer["fused"] is True  # the policy's preset, resumable
     with safe_open(ckpt / "model.safetensors", framework="pt") as fh:
         keys = set(fh.keys())
         assert int(fh.get_tensor("train_step")) == 2
