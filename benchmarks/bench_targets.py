@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import os
 import platform
 import statistics
 import tempfile
@@ -52,22 +53,25 @@ REFERENCE = {
 GPU_PEAK_BF16_TFLOPS = {"H100": 989.0, "H200": 989.0, "A100": 312.0}  # dense, from the vendors' data sheets
 
 
-def rounds(fns: dict, n: int, device: str, gap: float = 0.0) -> dict[str, tuple[float, float]]:
-    """Run every fn once per round, `n` rounds (after one warm-up round); (best, median) seconds per fn.
+def rounds(fns: dict, n: int, device: str, gap: float = 0.0, block: int = 1) -> dict[str, tuple[float, float]]:
+    """Run every fn `block` times in a row per round, `n` rounds (after one warm-up round); (best, median)
+    seconds per call of each fn.
 
-    `gap` seconds of idle before each timed call: ONNX Runtime's worker threads keep spinning for a while after
-    a run returns, which would otherwise be charged to whatever runs next in the round."""
+    `gap` seconds of idle before each timed call: how a camera at 10-20 Hz calls a frame step (OpenMP's
+    threads have gone to sleep by then). It also keeps ONNX Runtime's worker threads, which spin for a while
+    after a run returns, from being charged to whatever runs next in the round."""
     for fn in fns.values():
         fn()
     times = {k: [] for k in fns}
     for _ in range(n):
         for k, fn in fns.items():
-            time.sleep(gap)
-            sync(device)
-            t0 = time.perf_counter()
-            fn()
-            sync(device)
-            times[k].append(time.perf_counter() - t0)
+            for _ in range(block):
+                time.sleep(gap)
+                sync(device)
+                t0 = time.perf_counter()
+                fn()
+                sync(device)
+                times[k].append(time.perf_counter() - t0)
     return {k: (min(v), statistics.median(v)) for k, v in times.items()}
 
 
@@ -209,14 +213,20 @@ def bench_deployment(name: str, device: str, n: int) -> None:
     expected = reference(*x)
     diff = {k: max(float((o.float() - r).abs().max()) for o, r in zip(step(*x), expected, strict=True))
             for k, step in paths.items()}
-    res = rounds({k: (lambda step=step: step(*x)) for k, step in paths.items()}, n, device, gap=0.05)
-    print(f"\n[{name}] encode + predict one {cfg.image_size}-px frame, batch 1, {n} rounds")
-    for k, (best, med) in res.items():
-        print(f"  {k:28s} {best * 1e3:8.1f} ms (median {med * 1e3:.1f})  max |diff| to fp32 eager {diff[k]:.1e}")
+    calls = {k: (lambda step=step: step(*x)) for k, step in paths.items()}
+    streaming = rounds(calls, n, device, block=5)  # frames back to back, 5 in a row per path and round
+    idle = rounds(calls, n, device, gap=0.05)  # 50 ms idle before each frame
+    print(f"\n[{name}] encode + predict one {cfg.image_size}-px frame, batch 1, {n} rounds "
+          f"(OMP_WAIT_POLICY={os.environ.get('OMP_WAIT_POLICY', 'unset')})")
+    print(f"  {'':28s} {'back to back':>22s} {'50 ms idle before each':>26s}")
+    for k in paths:
+        (b, m), (bi, mi) = streaming[k], idle[k]
+        print(f"  {k:28s} {b * 1e3:8.1f} ms (median {m * 1e3:5.1f}) {bi * 1e3:10.1f} ms (median {mi * 1e3:5.1f})  "
+              f"max |diff| to fp32 eager {diff[k]:.1e}")
     if name == "depth_lewm_paper" and device == "cpu":
-        best = min(res, key=lambda k: res[k][0])
-        print(f"  -> target 4: best {res[best][0] * 1e3:.1f} ms, {best} (target <= 10 ms; "
-              f"LeWM reference {REFERENCE['frame_ms_fp32']} ms fp32)")
+        best = min(streaming, key=lambda k: streaming[k][0])
+        print(f"  -> target 4: best {streaming[best][0] * 1e3:.1f} ms back to back, {idle[best][0] * 1e3:.1f} ms after "
+              f"50 ms idle, {best} (target <= 10 ms; LeWM reference {REFERENCE['frame_ms_fp32']} ms fp32)")
     m = merged.model
     z = m.projector(m.encoder(x[0])).view(1, -1)
     history = torch.cat([x[1], z[:, None]], dim=1)

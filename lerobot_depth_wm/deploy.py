@@ -7,12 +7,12 @@ The same computation as `onnx_export.FrameStep` (encode the newest frame, predic
 PyTorch's inductor: the weights are frozen into the graph as constants (`freezing`), so oneDNN / inductor's
 C++ GEMM templates use AMX bf16 micro-kernels with the bias, GELU and residual adds fused into them
 (`max_autotune`), the elementwise ops between them become a few C++ loops, and a C++ wrapper calls the
-kernels one after the other without going back to Python (`cpp_wrapper`, 3-14 % at batch 1). On a 2-core Xeon with AMX it
-runs one 224-px frame in 14.8 ms (best of 100 back-to-back calls, compiled and run on a quiet machine; 17.6 ms
-with the machine idle between frames) against 22-25 ms for eager bf16, 29 ms for float32 eager PyTorch and
-24 ms for ONNX Runtime (benchmarks/RESULTS.md, the table at the top and "Deployment latency (target 4)"). Compiling takes 0.5-2 minutes on such a machine, once per process
-(inductor's cache makes later starts faster); max_autotune times its kernel choices while compiling, so
-compile on a quiet machine.
+kernels one after the other without going back to Python (`cpp_wrapper`, 3-14 % at batch 1). On a 2-core Xeon
+with AMX it runs one 224-px frame in 9.6-10.4 ms back to back (best call of a run; medians 10.3-12.3 ms) and in
+13 ms when the machine idled 50 ms before the frame, against 19-24 ms for eager bf16, 25-30 ms for float32 eager
+PyTorch and 22-24 ms for ONNX Runtime (benchmarks/RESULTS.md, the table at the top). Compiling takes 0.5-2
+minutes on such a machine, once per process (inductor's cache makes later starts faster); max_autotune times
+its kernel choices while compiling, so compile on a quiet machine.
 
 Precision: "bf16" (the default) holds the whole model in bfloat16 and differs from the float32 PyTorch
 policy by up to ~1e-2 in the latents (tested <= 2e-2); "fp32" keeps float32 (tested <= 1e-4) and is slower.
@@ -22,6 +22,7 @@ runs the same module eagerly, which computes the same numbers at eager speed.
 
 from __future__ import annotations
 
+import contextlib
 import copy
 import time
 import warnings
@@ -61,8 +62,20 @@ class DeployedStep:
         self.module, self._fn, self.precision, self.compiled, self.compile_s = module, fn, precision, compiled, compile_s
 
     def __call__(self, image: Tensor, past_latents: Tensor, action_blocks: Tensor) -> tuple[Tensor, Tensor]:
-        with torch.inference_mode():
+        with torch.inference_mode(), (frozen_weights() if self.compiled else contextlib.nullcontext()):
             return self._fn(image, past_latents, action_blocks)
+
+
+def frozen_weights():
+    """Inductor's `freezing` where TorchDynamo reads it: in the global config while it traces.
+
+    Given only in `torch.compile(options=...)`, the flag reaches inductor but not TorchDynamo, which then passes
+    the weights in as graph inputs; nothing is frozen and the linears stay unfused ATen calls (1.9x slower
+    here). Every call of the compiled step runs under it, so a recompile (another batch size) freezes too.
+    """
+    from torch._inductor import config as inductor_config
+
+    return inductor_config.patch(freezing=True)
 
 
 def cpp_compiler_problem() -> str | None:
@@ -106,7 +119,7 @@ def compiled_frame_step(policy, precision: str = "bf16", compile: bool = True, m
     compiled = torch.compile(module, options=options)
     start = time.perf_counter()
     try:
-        with torch.inference_mode(), warnings.catch_warnings():
+        with torch.inference_mode(), frozen_weights(), warnings.catch_warnings():
             warnings.filterwarnings("ignore", message="TypedStorage is deprecated")  # inductor-internal
             compiled(*example_inputs(policy.config, 1))
     except Exception as err:  # a compiler that is there but fails (headers, linker, an inductor bug)

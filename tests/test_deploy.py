@@ -42,13 +42,28 @@ def test_eager_step_matches_the_fp32_policy_within_its_tolerance(exported, preci
 
 @pytest.mark.slow  # compiling with max_autotune takes ~40 s on 2 cores
 @pytest.mark.skipif(deploy.cpp_compiler_problem() is not None, reason="inductor needs a C++ compiler")
-def test_compiled_bf16_step_matches_the_fp32_policy(exported):
+def test_compiled_bf16_step_matches_the_fp32_policy(exported, monkeypatch):
     merged, inputs, reference = exported
+    from torch._inductor import freezing
+
+    graph_inputs, freeze = [], freezing.freeze
+
+    def counting_freeze(*args, **kwargs):  # the real freeze; records how many graph inputs it kept
+        frozen, kept = freeze(*args, **kwargs)
+        graph_inputs.append(len(kept))
+        return frozen, kept
+
+    monkeypatch.setattr(freezing, "freeze", counting_freeze)
     step = deploy.compiled_frame_step(merged, "bf16", max_autotune=True)
     assert step.compiled and step.compile_s > 0
     for i in range(len(reference[0])):  # batch 1, the size it was compiled for
         one = tuple(t[i : i + 1] for t in inputs)
         assert _max_diff(step(*one), tuple(r[i : i + 1] for r in reference)) <= deploy.TOLERANCE["bf16"]
+    # The weights became constants of the compiled graph (inductor's freezing, which its prepacked AMX kernels
+    # need): the graph keeps the step's three inputs (and a few shape symbols where a call with other strides
+    # recompiled), none of the weights. Passed in as inputs, the weights stay unfused ATen matmuls.
+    n_weights = len(list(step.module.parameters()))
+    assert n_weights > 50 and graph_inputs and graph_inputs[0] == 3 and max(graph_inputs) <= 8, (graph_inputs, n_weights)
 
 
 def test_without_a_cpp_compiler_the_step_warns_and_runs_eagerly(exported, monkeypatch):
