@@ -67,8 +67,8 @@ class LewmAdamWConfig(AdamWConfig):
 
     LeRobot's `adamw` builds PyTorch's default (multi-tensor "foreach") AdamW, which walks the ~250 parameter
     tensors of this model in several element-wise passes; the fused kernel does the same update in one (on a
-    2-core CPU 13 ms against 44.5 ms per step, 2-9 % of a training step; benchmarks/RESULTS.md). Same
-    update up to float rounding. `fused` is passed to `torch.optim.AdamW` as LeRobot passes every field.
+    2-core CPU 13 ms against 44.5 ms per step; training steps 1.03-1.05x as fast, benchmarks/RESULTS.md).
+    Same update up to float rounding. `fused` reaches `torch.optim.AdamW` as LeRobot passes every field.
     """
 
     fused: bool = True
