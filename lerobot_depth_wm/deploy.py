@@ -108,22 +108,27 @@ def compiled_frame_step(policy, precision: str = "bf16", compile: bool = True, m
         raise ConfigError("compiled_frame_step is for CPU deployment: move the policy to the CPU first.")
     module = CastFrameStep(policy.model, PRECISIONS[precision]).eval()
     module.requires_grad_(False)
+    eager = DeployedStep(module, module, precision, compiled=False, compile_s=0.0)
     if not compile:
-        return DeployedStep(module, module, precision, compiled=False, compile_s=0.0)
+        return eager
     problem = cpp_compiler_problem()
     if problem is not None:
         warnings.warn(f"compiled_frame_step: no C++ compiler for inductor ({problem}); running eagerly.", stacklevel=2)
-        return DeployedStep(module, module, precision, compiled=False, compile_s=0.0)
-    options = {"freezing": True, "max_autotune": max_autotune, "cpp_wrapper": True,  # no Python between kernels
+        return eager
+    # `freezing` is not among the options: TorchDynamo would not see it there (`frozen_weights` sets it)
+    options = {"max_autotune": max_autotune, "cpp_wrapper": True,  # no Python between kernels
                "autotune_num_choices_displayed": 0, "max_autotune_report_choices_stats": False}  # no tables on stderr
     compiled = torch.compile(module, options=options)
+    # Example inputs made outside inference mode, like a caller's frames: inference tensors would fail
+    # TorchDynamo's guards on the first real frame, which would then compile the step a second time.
+    example = example_inputs(policy.config, 1)
     start = time.perf_counter()
     try:
         with torch.inference_mode(), frozen_weights(), warnings.catch_warnings():
             warnings.filterwarnings("ignore", message="TypedStorage is deprecated")  # inductor-internal
-            compiled(*example_inputs(policy.config, 1))
+            compiled(*example)
     except Exception as err:  # a compiler that is there but fails (headers, linker, an inductor bug)
         warnings.warn(f"compiled_frame_step: compiling failed ({type(err).__name__}: {err}); running eagerly.",
                       stacklevel=2)
-        return DeployedStep(module, module, precision, compiled=False, compile_s=0.0)
+        return eager
     return DeployedStep(module, compiled, precision, compiled=True, compile_s=time.perf_counter() - start)

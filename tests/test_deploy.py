@@ -56,14 +56,14 @@ def test_compiled_bf16_step_matches_the_fp32_policy(exported, monkeypatch):
     monkeypatch.setattr(freezing, "freeze", counting_freeze)
     step = deploy.compiled_frame_step(merged, "bf16", max_autotune=True)
     assert step.compiled and step.compile_s > 0
-    for i in range(len(reference[0])):  # batch 1, the size it was compiled for
-        one = tuple(t[i : i + 1] for t in inputs)
+    for i in range(len(reference[0])):  # batch 1, the size it was compiled for, as a caller's fresh frames
+        one = tuple(t[i].contiguous()[None] for t in inputs)
         assert _max_diff(step(*one), tuple(r[i : i + 1] for r in reference)) <= deploy.TOLERANCE["bf16"]
-    # The weights became constants of the compiled graph (inductor's freezing, which its prepacked AMX kernels
-    # need): the graph keeps the step's three inputs (and a few shape symbols where a call with other strides
-    # recompiled), none of the weights. Passed in as inputs, the weights stay unfused ATen matmuls.
+    # Compiled once, up front (the real frames did not recompile it), and the weights became constants of the
+    # graph (inductor's freezing, which its prepacked AMX kernels need): it keeps the step's three inputs and none
+    # of the weights. Passed in as inputs, the weights stay unfused ATen matmuls.
     n_weights = len(list(step.module.parameters()))
-    assert n_weights > 50 and graph_inputs and graph_inputs[0] == 3 and max(graph_inputs) <= 8, (graph_inputs, n_weights)
+    assert n_weights > 50 and graph_inputs == [3], (graph_inputs, n_weights)
 
 
 def test_without_a_cpp_compiler_the_step_warns_and_runs_eagerly(exported, monkeypatch):
