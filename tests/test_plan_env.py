@@ -95,6 +95,21 @@ def test_planner_in_a_closed_loop_short_history_clipped_actions(tmp_path, make_d
     assert (high > low).all()
 
 
+def test_planner_episodes_repeat_exactly_whatever_drew_random_numbers_before(tmp_path, make_dataset):
+    ds = make_dataset(image_size=64, n_frames=8)
+    path = save_untrained_policy(ds.root, tmp_path / "policy", **TINY_PLANNER)
+    from lerobot_depth_wm.envs.closed_loop import PolicyController
+
+    controller, env = PolicyController(path), {**ENV, "max_episode_steps": 6}
+    runs = []
+    for _ in range(2):
+        torch.seed()  # the global generator in an unknown state, as after other work in the process
+        episodes = run_episodes(controller, env, 2, seed=1000)
+        runs.append([(e.seed, e.success, e.steps, e.final_position_error_m, e.final_heading_error_rad) for e in episodes])
+    assert runs[0] == runs[1]
+    assert runs[0][0][3] != runs[0][1][3]  # two different episodes, not one result repeated
+
+
 @pytest.mark.slow
 def test_lerobot_eval_runs_the_environment_with_an_exported_policy(tmp_path, make_dataset):
     ds = make_dataset(image_size=64, n_frames=8)

@@ -133,13 +133,18 @@ def make_env(env_kwargs: dict) -> gym.Env:
 
 
 def run_episodes(controller, env_kwargs: dict, n_episodes: int, seed: int = 1000, desc: str = "plan") -> list[EpisodeResult]:
-    """Drive `n_episodes` episodes (seeds seed, seed + 1, ...) with `controller`."""
+    """Drive `n_episodes` episodes (seeds seed, seed + 1, ...) with `controller`.
+
+    Episode k seeds the environment and torch's global generator (the CEM planner's sampling noise) with
+    seed + k, so its result does not depend on what drew random numbers earlier in the process.
+    """
     env = make_env(env_kwargs)
     results = []
     bar = tqdm(total=n_episodes * env_kwargs["max_episode_steps"], desc=desc, unit="step", leave=False)
     try:
         for k in range(n_episodes):
             controller.reset()
+            torch.manual_seed(seed + k)
             observation, info = env.reset(seed=seed + k)
             steps, think = 0, 0.0
             done = False
