@@ -54,16 +54,14 @@ class Attention(nn.Module):
         """
         B, L, _ = x.shape
         h, hd = self.num_heads, self.head_dim
-        if num_queries is None:
-            q, k, v = self.qkv(x).view(B, L, 3, h, hd).permute(2, 0, 3, 1, 4).unbind(0)  # each (B, h, L, hd)
-        else:
+        q, k, v = self.qkv(x).view(B, L, 3, h, hd).permute(2, 0, 3, 1, 4).unbind(0)  # each (B, h, L, hd)
+        if num_queries is not None:
+            # Queries of the first Lq tokens only. The projection still runs over all L tokens: slicing the weight
+            # instead (w[inner:] for k, v) saves 0.6 % of the encoder's FLOPs, but inductor's C++ GEMM template
+            # computes a linear whose weight is such an offset view wrongly on AVX2 CPUs (torch 2.11,
+            # max_autotune + freezing: the compiled frame step was off by 0.04, a lone linear by 3.4).
             assert not self.causal, "num_queries is for the encoder's last block (non-causal)"
-            inner = h * hd
-            w, b = self.qkv.weight, self.qkv.bias
-            q = F.linear(x[:, :num_queries], w[:inner], None if b is None else b[:inner])  # (B, Lq, inner)
-            q = q.view(B, num_queries, h, hd).transpose(1, 2)  # (B, h, Lq, hd)
-            kv = F.linear(x, w[inner:], None if b is None else b[inner:])  # (B, L, 2 inner)
-            k, v = kv.view(B, L, 2, h, hd).permute(2, 0, 3, 1, 4).unbind(0)  # each (B, h, L, hd)
+            q = q[:, :, :num_queries]  # (B, h, Lq, hd)
         drop = self.attn_drop if self.training else 0.0
         if x.device.type == "cuda" or not torch.is_grad_enabled():
             out = F.scaled_dot_product_attention(q, k, v, dropout_p=drop, is_causal=self.causal)  # (B, h, Lq, hd)
