@@ -1,4 +1,4 @@
-"""The RGB-only frame step at low latency on CPU: bf16 weights, compiled by torch.compile with frozen weights.
+"""The RGB-only frame step at low latency on CPU: compiled by torch.compile with frozen weights, bf16 where AMX is.
 
     step = compiled_frame_step(policy)                 # merged policy (DepthLewmPolicy.from_pretrained(export))
     latent, prediction = step(image, past_latents, action_blocks)   # float32 in, float32 out
@@ -14,10 +14,13 @@ PyTorch and 22-24 ms for ONNX Runtime (benchmarks/RESULTS.md, the table at the t
 minutes on such a machine, once per process (inductor's cache makes later starts faster); max_autotune times
 its kernel choices while compiling, so compile on a quiet machine.
 
-Precision: "bf16" (the default) holds the whole model in bfloat16 and differs from the float32 PyTorch
-policy by up to ~1e-2 in the latents (tested <= 2e-2); "fp32" keeps float32 (tested <= 1e-4) and is slower.
-Without a working C++ compiler (inductor's CPU backend needs one), or if compiling fails, the step warns and
-runs the same module eagerly, which computes the same numbers at eager speed.
+Precision: "bf16" holds the whole model in bfloat16 and differs from the float32 PyTorch policy by up to ~1e-2
+in the latents (tested <= 2e-2); "fp32" keeps float32 (tested <= 1e-4). "auto" (the default) picks bf16 on CPUs
+with AMX and fp32 elsewhere: without AMX tiles bf16 is the slow one (2-core AMD EPYC, AVX2 only, 224 px: compiled
+fp32 36.6 ms, compiled bf16 78.6 ms, eager fp32 51 ms, eager bf16 250 ms).
+Without a working C++ compiler (inductor's CPU backend needs one), if compiling fails, or if the compiled step
+is not within its tolerance of the float32 policy on the example frame (a compiler fault on this CPU), the step
+warns and runs the same module eagerly, which computes the same numbers at eager speed.
 """
 
 from __future__ import annotations
@@ -32,9 +35,10 @@ import torch
 from torch import Tensor, nn
 
 from lerobot_depth_wm.errors import ConfigError
+from lerobot_depth_wm.model.teacher import cpu_has_amx
 from lerobot_depth_wm.onnx_export import FrameStep, example_inputs
 
-PRECISIONS = {"bf16": torch.bfloat16, "fp32": torch.float32}
+PRECISIONS = {"bf16": torch.bfloat16, "fp32": torch.float32}  # and "auto": bf16 with AMX, fp32 without
 TOLERANCE = {"bf16": 2e-2, "fp32": 1e-4}  # max abs difference to the float32 PyTorch policy (tests)
 
 
@@ -89,16 +93,26 @@ def cpp_compiler_problem() -> str | None:
     return None
 
 
-def compiled_frame_step(policy, precision: str = "bf16", compile: bool = True, max_autotune: bool = True) -> DeployedStep:
+def resolve_precision(precision: str) -> str:
+    """"auto" -> "bf16" on a CPU with AMX, "fp32" on one without; "bf16" / "fp32" as given."""
+    if precision == "auto":
+        return "bf16" if cpu_has_amx() else "fp32"
+    if precision not in PRECISIONS:
+        raise ConfigError(f"precision={precision!r}: pick one of {['auto', *sorted(PRECISIONS)]}.")
+    return precision
+
+
+def compiled_frame_step(policy, precision: str = "auto", compile: bool = True, max_autotune: bool = True) -> DeployedStep:
     """The RGB-only frame step of a merged, eval-mode, CPU policy, compiled for batch-1 latency.
 
     `compile=False` gives the eager module (the same numbers). `max_autotune` lets inductor benchmark its C++
     GEMM templates against oneDNN per matmul shape (the faster choice; without it, compiling is quicker and
     the step ~25 % slower). Compiles at once on example inputs of batch 1, so a failure shows here (and falls
     back to eager with a warning) rather than at the first frame; other batch sizes recompile on first use.
+    The compiled step's output on those inputs is checked against the float32 policy's (within the precision's
+    tolerance, TOLERANCE); a compiler that gets it wrong also falls back to eager, with a warning.
     """
-    if precision not in PRECISIONS:
-        raise ConfigError(f"precision={precision!r}: pick one of {sorted(PRECISIONS)}.")
+    precision = resolve_precision(precision)
     if policy.config.encoder_type != "vit" or policy.model.state_encoder is not None:
         raise ConfigError(
             "The compiled frame step is the RGB-only ViT world model's; this policy has "
@@ -126,9 +140,22 @@ def compiled_frame_step(policy, precision: str = "bf16", compile: bool = True, m
     try:
         with torch.inference_mode(), frozen_weights(), warnings.catch_warnings():
             warnings.filterwarnings("ignore", message="TypedStorage is deprecated")  # inductor-internal
-            compiled(*example)
+            outputs = compiled(*example)
     except Exception as err:  # a compiler that is there but fails (headers, linker, an inductor bug)
         warnings.warn(f"compiled_frame_step: compiling failed ({type(err).__name__}: {err}); running eagerly.",
                       stacklevel=2)
         return eager
-    return DeployedStep(module, compiled, precision, compiled=True, compile_s=time.perf_counter() - start)
+    compile_s = time.perf_counter() - start
+    with torch.inference_mode():
+        expected = CastFrameStep(policy.model, torch.float32)(*example)  # the float32 policy, as TOLERANCE is meant
+    diff = max(float((o - e).abs().max()) for o, e in zip(outputs, expected, strict=True))
+    if not diff <= TOLERANCE[precision]:  # also catches NaN
+        warnings.warn(
+            f"compiled_frame_step: the compiled {precision} step differs from the float32 policy by {diff:.3g} "
+            f"(> {TOLERANCE[precision]:g}) on an example frame: a compiler fault on this CPU "
+            f"({torch.backends.cpu.get_cpu_capability()}, torch {torch.__version__}); running eagerly. "
+            "max_autotune=False uses fewer of inductor's kernels and may compile correctly.",
+            stacklevel=2,
+        )
+        return eager
+    return DeployedStep(module, compiled, precision, compiled=True, compile_s=compile_s)

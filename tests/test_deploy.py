@@ -75,8 +75,40 @@ def test_without_a_cpp_compiler_the_step_warns_and_runs_eagerly(exported, monkey
     assert _max_diff(step(*inputs), reference) <= deploy.TOLERANCE["bf16"]
 
 
+def test_auto_precision_is_bf16_with_amx_and_fp32_without(exported, monkeypatch):
+    merged, inputs, reference = exported
+    for amx, precision, dtype in ((True, "bf16", torch.bfloat16), (False, "fp32", torch.float32)):
+        monkeypatch.setattr(deploy, "cpu_has_amx", lambda amx=amx: amx)
+        step = deploy.compiled_frame_step(merged, compile=False)  # precision="auto"
+        assert step.precision == precision
+        assert {p.dtype for p in step.module.parameters()} == {dtype}
+        assert _max_diff(step(*inputs), reference) <= deploy.TOLERANCE[precision]
+    with pytest.raises(deploy.ConfigError, match="'fp16'.*auto"):
+        deploy.compiled_frame_step(merged, "fp16")
+
+
+def test_a_compiled_step_that_computes_wrongly_falls_back_to_eager(exported, monkeypatch):
+    """A compiler fault on the CPU at hand (as inductor's GEMM template on AVX2 had with offset weights) must not
+    reach the caller: the compiled step is checked against the float32 policy on the example frame."""
+    merged, inputs, reference = exported
+    monkeypatch.setattr(deploy, "cpp_compiler_problem", lambda: None)
+
+    def miscompiling(module, **kwargs):
+        def run(*args):
+            z, pred = module(*args)
+            return z, pred + 0.05  # the size of the AVX2 fault
+        return run
+
+    monkeypatch.setattr(torch, "compile", miscompiling)
+    with pytest.warns(UserWarning, match="differs from the float32 policy by 0.05"):
+        step = deploy.compiled_frame_step(merged, "fp32")
+    assert not step.compiled
+    assert _max_diff(step(*inputs), reference) <= deploy.TOLERANCE["fp32"]
+
+
 def test_a_failing_compile_falls_back_to_eager(exported, monkeypatch):
     merged, inputs, reference = exported
+    monkeypatch.setattr(deploy, "cpp_compiler_problem", lambda: None)
 
     def broken(module, **kwargs):
         def fail(*args):
