@@ -292,7 +292,9 @@ def main() -> None:
         if gpu:
             bench_training("depth_lewm_paper", 128, args.device, ["bf16"], n)
         else:
-            bench_training("depth_lewm_paper", 8, args.device, ["fp32", "bf16"], n)
+            if not has_amx():  # bf16 matmuls without AMX tiles run several times slower than fp32 ones
+                print("(no AMX on this CPU: bf16 training rows skipped; the policy trains in float32 here)")
+            bench_training("depth_lewm_paper", 8, args.device, ["fp32", "bf16"] if has_amx() else ["fp32"], n)
             bench_training("depth_lewm_cpu", 32, args.device, ["fp32"], n)
     if "deploy" in args.only:
         bench_deployment("depth_lewm_paper", args.device, n * 5)

@@ -42,7 +42,9 @@ def test_eager_step_matches_the_fp32_policy_within_its_tolerance(exported, preci
 
 @pytest.mark.slow  # compiling with max_autotune takes ~40 s on 2 cores
 @pytest.mark.skipif(deploy.cpp_compiler_problem() is not None, reason="inductor needs a C++ compiler")
-def test_compiled_bf16_step_matches_the_fp32_policy(exported, monkeypatch):
+def test_compiled_step_matches_the_fp32_policy(exported, monkeypatch):
+    """The precision "auto" picks on this CPU: bf16 with AMX, fp32 without (where inductor's bf16 GEMM templates
+    have also computed wrongly: the check in compiled_frame_step catches that, and this test would fail)."""
     merged, inputs, reference = exported
     from torch._inductor import freezing
 
@@ -54,13 +56,14 @@ def test_compiled_bf16_step_matches_the_fp32_policy(exported, monkeypatch):
         return frozen, kept
 
     monkeypatch.setattr(freezing, "freeze", counting_freeze)
-    step = deploy.compiled_frame_step(merged, "bf16", max_autotune=True)
+    step = deploy.compiled_frame_step(merged, max_autotune=True)
     assert step.compiled and step.compile_s > 0
+    tolerance = deploy.TOLERANCE[step.precision]
     for i in range(len(reference[0])):  # batch 1, the size it was compiled for, as a caller's fresh frames
         one = tuple(t[i].contiguous()[None] for t in inputs)
-        assert _max_diff(step(*one), tuple(r[i : i + 1] for r in reference)) <= deploy.TOLERANCE["bf16"]
+        assert _max_diff(step(*one), tuple(r[i : i + 1] for r in reference)) <= tolerance
     # Compiled once, up front (the real frames did not recompile it), and the weights became constants of the
-    # graph (inductor's freezing, which its prepacked AMX kernels need): it keeps the step's three inputs and none
+    # graph (inductor's freezing, which its prepacked GEMM kernels need): it keeps the step's three inputs and none
     # of the weights. Passed in as inputs, the weights stay unfused ATen matmuls.
     n_weights = len(list(step.module.parameters()))
     assert n_weights > 50 and graph_inputs == [3], (graph_inputs, n_weights)
