@@ -109,8 +109,9 @@ def compiled_frame_step(policy, precision: str = "auto", compile: bool = True, m
     GEMM templates against oneDNN per matmul shape (the faster choice; without it, compiling is quicker and
     the step ~25 % slower). Compiles at once on example inputs of batch 1, so a failure shows here (and falls
     back to eager with a warning) rather than at the first frame; other batch sizes recompile on first use.
-    The compiled step's output on those inputs is checked against the float32 policy's (within the precision's
-    tolerance, TOLERANCE); a compiler that gets it wrong also falls back to eager, with a warning.
+    The compiled step's output on those inputs is checked against the float32 policy's: within the precision's
+    tolerance (TOLERANCE), or twice the eager step's own difference where bf16 rounding alone exceeds it. A
+    compiler that gets it wrong also falls back to eager, with a warning.
     """
     precision = resolve_precision(precision)
     if policy.config.encoder_type != "vit" or policy.model.state_encoder is not None:
@@ -146,15 +147,18 @@ def compiled_frame_step(policy, precision: str = "auto", compile: bool = True, m
                       stacklevel=2)
         return eager
     compile_s = time.perf_counter() - start
-    with torch.inference_mode():
-        expected = CastFrameStep(policy.model, torch.float32)(*example)  # the float32 policy, as TOLERANCE is meant
-    diff = max(float((o - e).abs().max()) for o, e in zip(outputs, expected, strict=True))
-    if not diff <= TOLERANCE[precision]:  # also catches NaN
+    with torch.inference_mode():  # the float32 policy (what TOLERANCE is measured to) and the eager step
+        expected = CastFrameStep(policy.model, torch.float32)(*example)
+        eager_out = module(*example)
+    diff, eager_diff = (max(float((o - e).abs().max()) for o, e in zip(out, expected, strict=True))
+                        for out in (outputs, eager_out))
+    allowed = max(TOLERANCE[precision], 2 * eager_diff)  # bf16 rounding alone may exceed it on a given model
+    if not diff <= allowed:  # also catches NaN
         warnings.warn(
-            f"compiled_frame_step: the compiled {precision} step differs from the float32 policy by {diff:.3g} "
-            f"(> {TOLERANCE[precision]:g}) on an example frame: a compiler fault on this CPU "
-            f"({torch.backends.cpu.get_cpu_capability()}, torch {torch.__version__}); running eagerly. "
-            "max_autotune=False uses fewer of inductor's kernels and may compile correctly.",
+            f"compiled_frame_step: the compiled {precision} step differs from the float32 policy by {diff:.3g} on an "
+            f"example frame, the eager {precision} step by {eager_diff:.3g} (allowed {allowed:.3g}): a compiler "
+            f"fault on this CPU ({torch.backends.cpu.get_cpu_capability()}, torch {torch.__version__}); running "
+            "eagerly. max_autotune=False uses fewer of inductor's kernels and may compile correctly.",
             stacklevel=2,
         )
         return eager
