@@ -39,7 +39,7 @@ from bench_train import has_amx, load_config, synthetic_batch, sync
 from lerobot.optim import AdamWConfig
 
 from lerobot_depth_wm import DepthLewmPolicy
-from lerobot_depth_wm.deploy import compiled_frame_step
+from lerobot_depth_wm.deploy import compiled_frame_step, max_abs_diff
 from lerobot_depth_wm.export import merge_policy
 from lerobot_depth_wm.onnx_export import FrameStep, example_inputs, export_onnx
 from lerobot_depth_wm.planning import cem_plan
@@ -211,8 +211,7 @@ def bench_deployment(name: str, device: str, n: int) -> None:
     else:
         paths["pytorch bf16 autocast"] = lambda *a: _autocast(device, reference, a)
     expected = reference(*x)
-    diff = {k: max(float((o.float() - r).abs().max()) for o, r in zip(step(*x), expected, strict=True))
-            for k, step in paths.items()}
+    diff = {k: max_abs_diff(step(*x), expected) for k, step in paths.items()}
     calls = {k: (lambda step=step: step(*x)) for k, step in paths.items()}
     streaming = rounds(calls, n, device, block=5)  # frames back to back, 5 in a row per path and round
     idle = rounds(calls, n, device, gap=0.05)  # 50 ms idle before each frame
@@ -292,9 +291,10 @@ def main() -> None:
         if gpu:
             bench_training("depth_lewm_paper", 128, args.device, ["bf16"], n)
         else:
-            if not has_amx():  # bf16 matmuls without AMX tiles run several times slower than fp32 ones
+            precisions = ["fp32", "bf16"] if has_amx() else ["fp32"]  # bf16 matmuls without AMX are several times slower
+            if not has_amx():
                 print("(no AMX on this CPU: bf16 training rows skipped; the policy trains in float32 here)")
-            bench_training("depth_lewm_paper", 8, args.device, ["fp32", "bf16"] if has_amx() else ["fp32"], n)
+            bench_training("depth_lewm_paper", 8, args.device, precisions, n)
             bench_training("depth_lewm_cpu", 32, args.device, ["fp32"], n)
     if "deploy" in args.only:
         bench_deployment("depth_lewm_paper", args.device, n * 5)

@@ -26,6 +26,7 @@ from lerobot.configs.types import FeatureType, PolicyFeature
 
 from lerobot_depth_wm import DepthLewmConfig, DepthLewmPolicy
 from lerobot_depth_wm.export import merge_policy
+from lerobot_depth_wm.model.teacher import cpu_has_amx as has_amx  # AMX tiles: fast bf16 matmuls
 
 CONFIGS = Path(__file__).resolve().parent.parent / "configs"
 
@@ -111,14 +112,6 @@ def bench_inference(cfg, batch_size, device, iters, warmup):
     for name, model in (("unmerged", policy), ("merged", merged), ("vanilla", vanilla)):
         pred[name] = timed(lambda m=model: m.predict(latents, blocks), iters * 3, warmup, device, f"predictor {name}")
     return enc_pred / (batch_size * (N + 1)), pred
-
-
-def has_amx() -> bool:
-    """Whether the CPU has AMX tiles (bf16 matmuls then run far faster than fp32 ones); Linux only."""
-    try:
-        return "amx_bf16" in Path("/proc/cpuinfo").read_text()
-    except OSError:
-        return False
 
 
 def main() -> None:

@@ -42,6 +42,11 @@ PRECISIONS = {"bf16": torch.bfloat16, "fp32": torch.float32}  # and "auto": bf16
 TOLERANCE = {"bf16": 2e-2, "fp32": 1e-4}  # max abs difference to the float32 PyTorch policy (tests)
 
 
+def max_abs_diff(outputs: tuple[Tensor, ...], reference: tuple[Tensor, ...]) -> float:
+    """The largest absolute difference between two frame steps' outputs (latent, prediction), in float32."""
+    return max(float((o.float() - r.float()).abs().max()) for o, r in zip(outputs, reference, strict=True))
+
+
 class CastFrameStep(nn.Module):
     """`FrameStep` over a copy of the model in `dtype`: float32 inputs and outputs, `dtype` inside."""
 
@@ -147,11 +152,10 @@ def compiled_frame_step(policy, precision: str = "auto", compile: bool = True, m
                       stacklevel=2)
         return eager
     compile_s = time.perf_counter() - start
-    with torch.inference_mode():  # the float32 policy (what TOLERANCE is measured to) and the eager step
-        expected = CastFrameStep(policy.model, torch.float32)(*example)
+    with torch.inference_mode():  # the eager step, and the float32 policy (what TOLERANCE is measured to)
         eager_out = module(*example)
-    diff, eager_diff = (max(float((o - e).abs().max()) for o, e in zip(out, expected, strict=True))
-                        for out in (outputs, eager_out))
+        expected = eager_out if precision == "fp32" else CastFrameStep(policy.model, torch.float32)(*example)
+    diff, eager_diff = max_abs_diff(outputs, expected), max_abs_diff(eager_out, expected)
     allowed = max(TOLERANCE[precision], 2 * eager_diff)  # bf16 rounding alone may exceed it on a given model
     if not diff <= allowed:  # also catches NaN
         warnings.warn(

@@ -29,7 +29,7 @@ def exported(tiny_rgbd, policy_kit, tmp_path):
 
 def _max_diff(outputs, reference) -> float:
     assert all(o.dtype == torch.float32 and o.shape == r.shape for o, r in zip(outputs, reference, strict=True))
-    return max(float((o - r).abs().max()) for o, r in zip(outputs, reference, strict=True))
+    return deploy.max_abs_diff(outputs, reference)
 
 
 @pytest.mark.parametrize("precision", ["fp32", "bf16"])
@@ -90,36 +90,32 @@ def test_auto_precision_is_bf16_with_amx_and_fp32_without(exported, monkeypatch)
         deploy.compiled_frame_step(merged, "fp16")
 
 
-def test_a_compiled_step_that_computes_wrongly_falls_back_to_eager(exported, monkeypatch):
-    """A compiler fault on the CPU at hand (as inductor's GEMM template on AVX2 had with offset weights) must not
-    reach the caller: the compiled step is checked against the float32 policy on the example frame."""
+def _miscompiling(module, **kwargs):  # a compiler that builds a step 0.05 off, the size of the AVX2 fault
+    def run(*args):
+        z, pred = module(*args)
+        return z, pred + 0.05
+    return run
+
+
+def _failing(module, **kwargs):  # a compiler that is there but fails on the first call
+    def fail(*args):
+        raise RuntimeError("linker said no")
+    return fail
+
+
+@pytest.mark.parametrize(
+    "fake_compile, warning",
+    [(_miscompiling, "differs from the float32 policy by 0.05"), (_failing, "compiling failed")],
+    ids=["computes wrongly", "fails"],
+)
+def test_a_compile_that_fails_or_computes_wrongly_falls_back_to_eager(exported, monkeypatch, fake_compile, warning):
+    """Neither a failing compiler nor one that miscompiles on the CPU at hand (as inductor's GEMM template on AVX2
+    did with offset weights) reaches the caller: the compiled step is checked against the float32 policy on the
+    example frame."""
     merged, inputs, reference = exported
     monkeypatch.setattr(deploy, "cpp_compiler_problem", lambda: None)
-
-    def miscompiling(module, **kwargs):
-        def run(*args):
-            z, pred = module(*args)
-            return z, pred + 0.05  # the size of the AVX2 fault
-        return run
-
-    monkeypatch.setattr(torch, "compile", miscompiling)
-    with pytest.warns(UserWarning, match="differs from the float32 policy by 0.05"):
-        step = deploy.compiled_frame_step(merged, "fp32")
-    assert not step.compiled
-    assert _max_diff(step(*inputs), reference) <= deploy.TOLERANCE["fp32"]
-
-
-def test_a_failing_compile_falls_back_to_eager(exported, monkeypatch):
-    merged, inputs, reference = exported
-    monkeypatch.setattr(deploy, "cpp_compiler_problem", lambda: None)
-
-    def broken(module, **kwargs):
-        def fail(*args):
-            raise RuntimeError("linker said no")
-        return fail
-
-    monkeypatch.setattr(torch, "compile", broken)
-    with pytest.warns(UserWarning, match="compiling failed"):
+    monkeypatch.setattr(torch, "compile", fake_compile)
+    with pytest.warns(UserWarning, match=warning):
         step = deploy.compiled_frame_step(merged, "fp32")
     assert not step.compiled
     assert _max_diff(step(*inputs), reference) <= deploy.TOLERANCE["fp32"]
