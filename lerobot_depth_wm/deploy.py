@@ -16,8 +16,9 @@ its kernel choices while compiling, so compile on a quiet machine.
 
 Precision: "bf16" holds the whole model in bfloat16 and differs from the float32 PyTorch policy by up to ~1e-2
 in the latents (tested <= 2e-2); "fp32" keeps float32 (tested <= 1e-4). "auto" (the default) picks bf16 on CPUs
-with AMX and fp32 elsewhere: without AMX tiles bf16 is the slow one (2-core AMD EPYC, AVX2 only, 224 px: compiled
-fp32 36.6 ms, compiled bf16 78.6 ms, eager fp32 51 ms, eager bf16 250 ms).
+with AMX and fp32 elsewhere: without AMX tiles bf16 is the slow one (2-core AMD EPYC, AVX2 only, 224 px, in
+bench_targets.py: compiled fp32 38.8 ms, eager fp32 52.5 ms, eager bf16 251 ms; compiled bf16 78.6 ms in a
+one-off script).
 Without a working C++ compiler (inductor's CPU backend needs one), if compiling fails, or if the compiled step
 is not within its tolerance of the float32 policy on the example frame (a compiler fault on this CPU), the step
 warns and runs the same module eagerly, which computes the same numbers at eager speed.
