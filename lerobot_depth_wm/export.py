@@ -20,6 +20,7 @@ from lerobot_depth_wm.pretrained_files import (
     check_output_dir,
     check_pretrained_files,
     find_pretrained_dir,
+    load_config,
     replace_dir,
     staging_dir,
     write_marker,
@@ -66,12 +67,10 @@ def export_checkpoint(checkpoint_dir: Path, out_dir: Path, overwrite: bool = Fal
 
 
 def _load_cpu(source: Path):
-    from lerobot.configs import PreTrainedConfig
-
     from lerobot_depth_wm.modeling_depth_lewm import DepthLewmPolicy
 
     check_pretrained_files(source, merged=False)  # before draccus parses a foreign config
-    config = PreTrainedConfig.from_pretrained(source)
+    config = load_config(source)
     config.device = "cpu"
     return DepthLewmPolicy.from_pretrained(source, config=config)
 

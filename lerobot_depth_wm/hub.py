@@ -27,6 +27,7 @@ from lerobot_depth_wm.pretrained_files import (
     check_output_dir,
     check_pretrained_files,
     find_pretrained_dir,
+    load_config,
     replace_dir,
     staging_dir,
     write_marker,
@@ -39,12 +40,10 @@ def stage_checkpoint(
     """Load a checkpoint or export strictly, merge it, and stage its repo contents in `out_dir`."""
     from lerobot_depth_wm import DepthLewmPolicy  # registers the policy type and its processor step
 
-    from lerobot.configs.policies import PreTrainedConfig
-
     folder = find_pretrained_dir(source)
     raw_config = check_pretrained_files(folder, merged=False)
     metrics = card_metrics(results, model=results_model, model_dir=folder)[0] if results else None
-    config = PreTrainedConfig.from_pretrained(str(folder))
+    config = load_config(folder)
     config.device = "cpu"  # merge on the CPU whatever trained it; config.json keeps the checkpoint's device
     policy = DepthLewmPolicy.from_pretrained(str(folder), config=config)
     return stage_policy(

@@ -39,7 +39,12 @@ from lerobot_depth_wm.model.teacher import encode_teacher, teacher_pass_dtype
 from lerobot_depth_wm.model.teacher_view import grayscale_view
 from lerobot_depth_wm.model.world_model import LeWorldModel
 from lerobot_depth_wm.planning import cem_plan
-from lerobot_depth_wm.pretrained_files import SAFETENSORS_FIX, check_pretrained_files, read_safetensors_header
+from lerobot_depth_wm.pretrained_files import (
+    SAFETENSORS_FIX,
+    check_pretrained_files,
+    load_config,
+    read_safetensors_header,
+)
 
 NORMALIZER_EPS = 1e-8  # LeRobot's NormalizerProcessorStep default
 
@@ -366,7 +371,7 @@ class DepthLewmPolicy(PreTrainedPolicy):
         if os.path.isdir(model_id):
             check_pretrained_files(Path(model_id), merged=False)
         if config is None:
-            config = PreTrainedConfig.from_pretrained(
+            config = load_config(
                 model_id,
                 **{k: kwargs[k] for k in ("force_download", "resume_download", "proxies", "token", "cache_dir",
                                          "local_files_only", "revision") if k in kwargs},

@@ -7,7 +7,8 @@ One place answers, for every command that reads or writes a policy folder (expor
 - `read_safetensors_header`: the tensor names and shapes of a weights file; a truncated, empty or garbled
   file is a CheckpointError naming it (safetensors' own parse errors name neither file nor fix);
 - `check_output_dir`: an output folder may not be, contain or lie inside its input or any training run, and
-  an existing one is replaced only when it holds the marker that export (and pull) write.
+  an existing one is replaced only when it holds the marker that export (and pull) write;
+- `load_config`: a folder's policy config, parsed as LeRobot parses it but without leaving a file in /tmp.
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ from __future__ import annotations
 import json
 import os
 import shutil
+import tempfile
 from pathlib import Path
 
 from lerobot_depth_wm.errors import CheckpointError
@@ -61,6 +63,37 @@ def read_safetensors_header(path: str | Path) -> dict[str, tuple[int, ...]]:
     except (ValueError, KeyError, TypeError, AttributeError, UnicodeDecodeError) as err:
         raise CheckpointError(f"{path}: {SAFETENSORS_FIX} ({err}).") from err
     return shapes
+
+
+def load_config(model_id: str | Path, cli_overrides: list[str] | tuple[str, ...] = (), **hub_kwargs):
+    """`PreTrainedConfig.from_pretrained(model_id)`, for a local folder without its leftover temporary file.
+
+    LeRobot 0.6.1 re-writes the config without its "type" tag to `NamedTemporaryFile(delete=False)` for draccus
+    and never removes it: one file in /tmp per load. For a folder this parses it the same way (the registered
+    class of its "type", draccus, `cli_overrides`) through a temporary folder that is removed; a Hub repo id
+    goes to LeRobot's own loader (its download logic), leftover file included.
+    """
+    from lerobot.configs.policies import PreTrainedConfig
+
+    config_file = Path(model_id) / CONFIG_FILE
+    if not config_file.is_file():
+        return PreTrainedConfig.from_pretrained(str(model_id), cli_overrides=list(cli_overrides), **hub_kwargs)
+    import draccus
+
+    config = json.loads(config_file.read_text())
+    policy_type = config.pop("type", None)
+    if policy_type is None:
+        raise CheckpointError(f"{config_file} has no \"type\" field: not a LeRobot policy config.")
+    try:
+        config_cls = PreTrainedConfig.get_choice_class(policy_type)
+    except Exception as err:  # draccus raises a bare KeyError-like error for an unknown choice
+        raise CheckpointError(f"{config_file}: policy type {policy_type!r} is not registered (known: "
+                              f"{sorted(PreTrainedConfig.get_known_choices())}); install its plugin.") from err
+    with tempfile.TemporaryDirectory(prefix="depth-wm-config-") as tmp:
+        untyped = Path(tmp) / CONFIG_FILE
+        untyped.write_text(json.dumps(config))
+        with draccus.config_type("json"):
+            return draccus.parse(config_cls, str(untyped), args=list(cli_overrides))
 
 
 def _pickled(folder: Path) -> list[str]:

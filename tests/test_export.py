@@ -154,3 +154,28 @@ def test_foreign_and_pickled_checkpoints_are_refused(trained_checkpoint, tmp_pat
         DepthLewmPolicy.from_pretrained(pickled)
     with pytest.raises(CheckpointError, match="no config.json"):
         DepthLewmPolicy.from_pretrained(tmp_path / "run")
+
+
+def test_loading_a_folder_parses_its_config_as_lerobot_does_and_leaves_no_temporary_file(
+    trained_checkpoint, tmp_path, monkeypatch
+):
+    """LeRobot 0.6.1's PreTrainedConfig.from_pretrained leaves one file in the temp dir per call; ours leaves none."""
+    import tempfile
+
+    from lerobot_depth_wm.pretrained_files import load_config
+
+    _, _, folder = trained_checkpoint
+    scratch = tmp_path / "tmpdir"
+    scratch.mkdir()
+    monkeypatch.setattr(tempfile, "tempdir", str(scratch))  # where both loaders put temporary files
+    theirs = PreTrainedConfig.from_pretrained(folder)
+    assert len(list(scratch.iterdir())) == 1  # LeRobot's leftover, the reason for load_config
+    for leftover in scratch.iterdir():
+        leftover.unlink()
+    ours = load_config(folder)
+    assert ours == theirs and type(ours) is type(theirs)
+    overridden = load_config(folder, cli_overrides=["--history_size=2"])
+    assert overridden.history_size == 2 and ours.history_size != 2
+    loaded = DepthLewmPolicy.from_pretrained(folder)  # our strict loader, which uses load_config
+    assert loaded.config == theirs
+    assert list(scratch.iterdir()) == []
