@@ -10,8 +10,9 @@ shared machine; the median is printed too).
                      whole public code on this machine type (REFERENCE below)
   4. deployment      RGB-only encode + predict of one frame, batch 1: PyTorch eager fp32 / bf16, the
                      compiled bf16 / fp32 step (lerobot_depth_wm/deploy.py; ~2-4 min to compile on 2 cores),
-                     ONNX Runtime (the `depth-wm export --onnx` graph), each with its difference to fp32;
-                     merged vs vanilla predictor
+                     the AOTInductor package of `depth-wm export --aoti` (auto precision; compiled once, its
+                     load time printed), ONNX Runtime (the `depth-wm export --onnx` graph), each with its
+                     difference to fp32; merged vs vanilla predictor
   5. planning        CEM latency, cem_samples x cem_iterations x cem_horizon of the config
 
     python benchmarks/bench_targets.py                  # CPU: 224 px batch 8 and 64 px batch 32 (~10 min)
@@ -39,6 +40,7 @@ from bench_train import has_amx, load_config, synthetic_batch, sync
 from lerobot.optim import AdamWConfig
 
 from lerobot_depth_wm import DepthLewmPolicy
+from lerobot_depth_wm.aoti_export import load_frame_step, write_frame_step_package
 from lerobot_depth_wm.deploy import compiled_frame_step, max_abs_diff
 from lerobot_depth_wm.export import merge_policy
 from lerobot_depth_wm.onnx_export import FrameStep, example_inputs, export_onnx
@@ -196,6 +198,16 @@ def bench_deployment(name: str, device: str, n: int) -> None:
             if step.compiled:
                 paths[f"compiled {precision} (inductor)"] = step
                 print(f"  compiled {precision} frame step (freezing, max_autotune): {step.compile_s:.0f} s to compile")
+        with tempfile.TemporaryDirectory() as tmp:  # the loaded package keeps its own copy of the library
+            meta = write_frame_step_package(merged, Path(tmp))  # what `depth-wm export --aoti` writes
+            size = sum(f.stat().st_size for f in Path(tmp).iterdir()) / 2**20
+            start = time.perf_counter()
+            package = load_frame_step(tmp, policy=merged)  # includes its check against the fp32 policy
+            load_s = time.perf_counter() - start
+        if package.compiled:
+            paths[f"aoti package {package.precision}"] = package
+        print(f"  AOTInductor package ({meta['precision']}, max_autotune): {meta['compile_s']:.0f} s to build, "
+              f"{size:.0f} MiB, {load_s:.2f} s to load and check in a process")
         try:
             import onnxruntime as ort
         except ImportError:

@@ -64,15 +64,23 @@ class CastFrameStep(nn.Module):
 class DeployedStep:
     """A callable frame step (inference mode) that records how it was built.
 
-    Attributes: precision ("bf16" / "fp32"), compiled (False when it fell back to eager), compile_s (seconds
-    the compilation took, including the first call), module (the eager CastFrameStep).
+    Attributes: precision ("bf16" / "fp32"); backend ("inductor": compiled in this process, "aoti": an
+    AOTInductor package loaded from an export, "eager": not compiled, or fell back); compiled (backend is not
+    "eager"); compile_s (seconds compiling took in this process, including the first call; 0 for a package);
+    module (the eager CastFrameStep).
     """
 
-    def __init__(self, module: CastFrameStep, fn: Callable, precision: str, compiled: bool, compile_s: float):
-        self.module, self._fn, self.precision, self.compiled, self.compile_s = module, fn, precision, compiled, compile_s
+    def __init__(self, module: CastFrameStep, fn: Callable, precision: str, backend: str = "eager",
+                 compile_s: float = 0.0):
+        self.module, self._fn, self.precision, self.backend, self.compile_s = module, fn, precision, backend, compile_s
+
+    @property
+    def compiled(self) -> bool:
+        return self.backend != "eager"
 
     def __call__(self, image: Tensor, past_latents: Tensor, action_blocks: Tensor) -> tuple[Tensor, Tensor]:
-        with torch.inference_mode(), (frozen_weights() if self.compiled else contextlib.nullcontext()):
+        # TorchDynamo re-traces under freezing if a new batch size recompiles the in-process step
+        with torch.inference_mode(), (frozen_weights() if self.backend == "inductor" else contextlib.nullcontext()):
             return self._fn(image, past_latents, action_blocks)
 
 
@@ -108,6 +116,21 @@ def resolve_precision(precision: str) -> str:
     return precision
 
 
+def deployable_module(policy, precision: str) -> CastFrameStep:
+    """The frame step of a merged, eval-mode, CPU, RGB-only ViT policy in `precision` ("bf16" / "fp32"),
+    without gradients; ConfigError for a policy that has no such step."""
+    if policy.config.encoder_type != "vit" or policy.model.state_encoder is not None:
+        raise ConfigError(
+            "The compiled frame step is the RGB-only ViT world model's; this policy has "
+            f"encoder_type={policy.config.encoder_type!r}, use_state={policy.config.use_state}."
+        )
+    if any(p.device.type != "cpu" for p in policy.parameters()):
+        raise ConfigError("The compiled frame step is for CPU deployment: move the policy to the CPU first.")
+    module = CastFrameStep(policy.model, PRECISIONS[precision]).eval()
+    module.requires_grad_(False)
+    return module
+
+
 def compiled_frame_step(policy, precision: str = "auto", compile: bool = True, max_autotune: bool = True) -> DeployedStep:
     """The RGB-only frame step of a merged, eval-mode, CPU policy, compiled for batch-1 latency.
 
@@ -120,16 +143,8 @@ def compiled_frame_step(policy, precision: str = "auto", compile: bool = True, m
     compiler that gets it wrong also falls back to eager, with a warning.
     """
     precision = resolve_precision(precision)
-    if policy.config.encoder_type != "vit" or policy.model.state_encoder is not None:
-        raise ConfigError(
-            "The compiled frame step is the RGB-only ViT world model's; this policy has "
-            f"encoder_type={policy.config.encoder_type!r}, use_state={policy.config.use_state}."
-        )
-    if any(p.device.type != "cpu" for p in policy.parameters()):
-        raise ConfigError("compiled_frame_step is for CPU deployment: move the policy to the CPU first.")
-    module = CastFrameStep(policy.model, PRECISIONS[precision]).eval()
-    module.requires_grad_(False)
-    eager = DeployedStep(module, module, precision, compiled=False, compile_s=0.0)
+    module = deployable_module(policy, precision)
+    eager = DeployedStep(module, module, precision)
     if not compile:
         return eager
     problem = cpp_compiler_problem()
@@ -153,18 +168,29 @@ def compiled_frame_step(policy, precision: str = "auto", compile: bool = True, m
                       stacklevel=2)
         return eager
     compile_s = time.perf_counter() - start
+    problem = check_against_fp32(policy, module, precision, outputs, example)
+    if problem is not None:
+        warnings.warn(f"compiled_frame_step: {problem}; running eagerly. max_autotune=False uses fewer of "
+                      "inductor's kernels and may compile correctly.", stacklevel=2)
+        return eager
+    return DeployedStep(module, compiled, precision, "inductor", compile_s)
+
+
+def check_against_fp32(policy, module: CastFrameStep, precision: str, outputs: tuple[Tensor, Tensor],
+                       example: tuple[Tensor, ...]) -> str | None:
+    """None if a compiled step's `outputs` on `example` are within `precision`'s tolerance of the float32
+    policy's, else what is wrong (a compiler fault on this CPU).
+
+    Allowed: TOLERANCE[precision], or twice the eager `module`'s own difference where bf16 rounding alone
+    exceeds it on a given model.
+    """
     with torch.inference_mode():  # the eager step, and the float32 policy (what TOLERANCE is measured to)
         eager_out = module(*example)
         expected = eager_out if precision == "fp32" else CastFrameStep(policy.model, torch.float32)(*example)
     diff, eager_diff = max_abs_diff(outputs, expected), max_abs_diff(eager_out, expected)
-    allowed = max(TOLERANCE[precision], 2 * eager_diff)  # bf16 rounding alone may exceed it on a given model
-    if not diff <= allowed:  # also catches NaN
-        warnings.warn(
-            f"compiled_frame_step: the compiled {precision} step differs from the float32 policy by {diff:.3g} on an "
-            f"example frame, the eager {precision} step by {eager_diff:.3g} (allowed {allowed:.3g}): a compiler "
-            f"fault on this CPU ({torch.backends.cpu.get_cpu_capability()}, torch {torch.__version__}); running "
-            "eagerly. max_autotune=False uses fewer of inductor's kernels and may compile correctly.",
-            stacklevel=2,
-        )
-        return eager
-    return DeployedStep(module, compiled, precision, compiled=True, compile_s=compile_s)
+    allowed = max(TOLERANCE[precision], 2 * eager_diff)
+    if diff <= allowed:  # False for NaN
+        return None
+    return (f"the compiled {precision} step differs from the float32 policy by {diff:.3g} on an example frame, the "
+            f"eager {precision} step by {eager_diff:.3g} (allowed {allowed:.3g}): a compiler fault on this CPU "
+            f"({torch.backends.cpu.get_cpu_capability()}, torch {torch.__version__})")

@@ -37,10 +37,13 @@ def merge_policy(policy):
     return policy.merged()
 
 
-def export_checkpoint(checkpoint_dir: Path, out_dir: Path, overwrite: bool = False, onnx: bool = False) -> Path:
+def export_checkpoint(checkpoint_dir: Path, out_dir: Path, overwrite: bool = False, onnx: bool = False,
+                      aoti: bool = False, precision: str = "auto", max_autotune: bool = True) -> Path:
     """Merge `checkpoint_dir` into `out_dir` (written atomically: nothing half-written on failure).
 
-    `onnx` also writes the RGB-only frame step as `model.onnx` (lerobot_depth_wm/onnx_export.py)."""
+    `onnx` also writes the RGB-only frame step as `model.onnx` (lerobot_depth_wm/onnx_export.py); `aoti` writes
+    it as an AOTInductor package for this CPU in `precision`, its GEMM kernels chosen by timing them if
+    `max_autotune` (lerobot_depth_wm/aoti_export.py)."""
     checkpoint_dir = Path(checkpoint_dir)
     source = find_pretrained_dir(checkpoint_dir)
     out_dir = check_output_dir(out_dir, [checkpoint_dir, source], flag="OUT_DIR", overwrite=overwrite)
@@ -59,6 +62,12 @@ def export_checkpoint(checkpoint_dir: Path, out_dir: Path, overwrite: bool = Fal
             from lerobot_depth_wm.onnx_export import ONNX_NAME, export_onnx
 
             export_onnx(merged, staging / ONNX_NAME)
+        if aoti:
+            from lerobot_depth_wm.aoti_export import AOTI_NAME, write_frame_step_package
+
+            print(f"Compiling the frame step into {AOTI_NAME} for this CPU (1-4 min on 2 cores)...", flush=True)
+            meta = write_frame_step_package(merged, staging, precision, max_autotune)
+            print(f"  {meta['precision']}, {meta['compile_s']:.0f} s to compile")
         write_marker(staging, source)
         replace_dir(staging, out_dir)
     finally:
@@ -92,9 +101,35 @@ def configure_export_parser(parser: argparse.ArgumentParser) -> None:
         help="also write OUT_DIR/model.onnx: the RGB-only frame step (encode the newest frame, predict the next "
         "latent) for ONNX Runtime; needs the onnx extra",
     )
+    parser.add_argument(
+        "--aoti",
+        action="store_true",
+        help="also write OUT_DIR/frame_step.pt2: the same frame step compiled ahead of time by AOTInductor for THIS "
+        "CPU and torch (load with lerobot_depth_wm.aoti_export.load_frame_step, no compiling per process); takes "
+        "1-4 min on 2 cores, needs a C++ compiler. Run it on the deployment machine",
+    )
+    parser.add_argument(
+        "--precision",
+        choices=("auto", "bf16", "fp32"),
+        default=None,
+        help="precision of the --aoti package (default auto: bf16 on CPUs with AMX, fp32 elsewhere)",
+    )
+    parser.add_argument(
+        "--no-autotune",
+        action="store_true",
+        help="build the --aoti package without max_autotune (inductor's default kernels instead of the fastest it "
+        "times): 2-3x quicker to build; the step ran as fast in fp32 on an AVX2 CPU, up to ~20%% slower in bf16 on "
+        "an AMX one (benchmarks/RESULTS.md)",
+    )
 
 
 def run_export(args: argparse.Namespace) -> int:
-    out = export_checkpoint(args.checkpoint_dir, args.out_dir, overwrite=args.overwrite, onnx=args.onnx)
+    if (args.precision is not None or args.no_autotune) and not args.aoti:
+        from lerobot_depth_wm.errors import ConfigError
+
+        flag = "--precision" if args.precision is not None else "--no-autotune"
+        raise ConfigError(f"{flag} applies to the --aoti package: add --aoti, or drop {flag}.")
+    out = export_checkpoint(args.checkpoint_dir, args.out_dir, overwrite=args.overwrite, onnx=args.onnx,
+                            aoti=args.aoti, precision=args.precision or "auto", max_autotune=not args.no_autotune)
     print(f"Exported merged policy to {out}")
     return 0

@@ -1,0 +1,165 @@
+"""The RGB-only frame step as an AOTInductor package: compiled once by `depth-wm export --aoti`, then loaded by
+every later process in a fraction of a second (0.33 s with its check, 224 px, 2-core AVX2 CPU) where
+`deploy.compiled_frame_step` compiles for 0.5-2 minutes; it runs as fast (benchmarks/RESULTS.md).
+
+    depth-wm export CHECKPOINT OUT --aoti            # OUT/frame_step.pt2 and OUT/frame_step.json, next to the policy
+    step = load_frame_step(OUT)                      # no compiling; checked against OUT's float32 policy
+    latent, prediction = step(image, past_latents, action_blocks)   # batch 1, float32 in and out
+
+The package holds the graph `deploy.compiled_frame_step` compiles in-process (frozen weights, max_autotune GEMM
+templates, C++ wrapper), compiled ahead of time. It is machine code for the CPU it was built on (inductor
+compiles with -march=native) and for one torch build: `frame_step.json` records both. `load_frame_step` does not
+load a package built with another torch or on a CPU with instruction-set flags this one lacks (it would crash
+or compute garbage). It warns, says to export again on this machine, and runs the step eagerly. So build the
+package on the deployment machine or on one with the same CPU model, e.g. as the robot's install step.
+Packages are not pushed to the Hub (`depth-wm push` uploads the policy only).
+"""
+
+from __future__ import annotations
+
+import json
+import platform
+import time
+import warnings
+from functools import cache
+from pathlib import Path
+
+import torch
+from torch import Tensor
+
+from lerobot_depth_wm.deploy import (
+    DeployedStep,
+    check_against_fp32,
+    cpp_compiler_problem,
+    deployable_module,
+    resolve_precision,
+)
+from lerobot_depth_wm.errors import BatchError, CheckpointError, ConfigError
+from lerobot_depth_wm.onnx_export import example_inputs
+
+AOTI_NAME = "frame_step.pt2"
+AOTI_META = "frame_step.json"
+
+
+@cache
+def cpu_identity() -> tuple[str, frozenset[str]]:
+    """(CPU model name, its instruction-set flags): Linux's /proc/cpuinfo; elsewhere platform's name, no flags."""
+    try:
+        info = Path("/proc/cpuinfo").read_text()
+    except OSError:
+        return f"{platform.machine()} {platform.processor()}".strip(), frozenset()
+    fields = dict(line.split(":", 1) for line in info.splitlines() if ":" in line)  # the last processor's
+    fields = {k.strip(): v.strip() for k, v in fields.items()}
+    flags = fields.get("flags") or fields.get("Features") or ""  # x86 / arm64
+    return fields.get("model name", platform.machine()), frozenset(flags.split())
+
+
+def incompatibility(meta: dict) -> str | None:
+    """Why the package described by `meta` must not run here, or None."""
+    model, flags = cpu_identity()
+    if meta["torch"] != torch.__version__:
+        return f"it was built with torch {meta['torch']}, this is torch {torch.__version__}"
+    missing = sorted(set(meta["cpu_flags"]) - flags)
+    if missing:
+        shown = ", ".join(missing[:8]) + (f" and {len(missing) - 8} more" if len(missing) > 8 else "")
+        return f"it was built on a {meta['cpu']} and uses instructions this {model} lacks ({shown})"
+    if not meta["cpu_flags"] and meta["cpu"] != model:  # no flags to compare: only the same CPU model is safe
+        return f"it was built on a {meta['cpu']}, this is a {model}"
+    return None
+
+
+def write_frame_step_package(policy, folder: Path, precision: str = "auto", max_autotune: bool = True) -> dict:
+    """Compile the frame step of a merged, eval-mode CPU policy into folder/frame_step.pt2 for this CPU.
+
+    The package is checked against the float32 policy on an example frame (the rule of deploy.TOLERANCE) and
+    not written if it is off. Returns the metadata written to folder/frame_step.json.
+    """
+    precision = resolve_precision(precision)
+    module = deployable_module(policy, precision)
+    problem = cpp_compiler_problem()
+    if problem is not None:
+        raise ConfigError(f"--aoti needs a C++ compiler for inductor ({problem}): install g++ (or clang) and export "
+                          "again, or deploy with ONNX Runtime (--onnx).")
+    example = example_inputs(policy.config, 1)
+    package = folder / AOTI_NAME
+    start = time.perf_counter()
+    with torch.no_grad(), warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message="TypedStorage is deprecated")  # inductor-internal
+        program = torch.export.export(module, example)
+        options = {"freezing": True,  # weights become constants, prepacked for the GEMM templates
+                   "max_autotune": max_autotune, "autotune_num_choices_displayed": 0,
+                   "max_autotune_report_choices_stats": False}  # no tables on stderr
+        torch._inductor.aoti_compile_and_package(program, package_path=str(package), inductor_configs=options)
+    compile_s = time.perf_counter() - start
+    with torch.inference_mode():
+        outputs = torch._inductor.aoti_load_package(str(package))(*example)
+    problem = check_against_fp32(policy, module, precision, outputs, example)
+    if problem is not None:
+        package.unlink()
+        hint = " Export with --precision fp32." if precision == "bf16" else ""
+        raise ConfigError(f"--aoti: {problem}; the package is not written.{hint} Without --aoti, "
+                          "deploy.compiled_frame_step falls back to eager PyTorch on such a CPU.")
+    model, flags = cpu_identity()
+    S, N, D = policy.config.image_size, policy.config.history_size, policy.config.embed_dim
+    meta = {
+        "precision": precision,
+        "torch": torch.__version__,
+        "cpu": model,
+        "cpu_flags": sorted(flags),
+        "max_autotune": max_autotune,
+        "compile_s": round(compile_s, 1),
+        "inputs": {"image": [1, 3, S, S], "past_latents": [1, N - 1, D],
+                   "action_blocks": [1, N, policy.config.frameskip * policy.config.action_dim]},
+    }
+    (folder / AOTI_META).write_text(json.dumps(meta, indent=2) + "\n")
+    return meta
+
+
+class _BatchOne:
+    """The loaded package, which takes exactly the shapes it was compiled for: a clear error for any other."""
+
+    def __init__(self, runner, shapes: dict[str, list[int]]):
+        self.runner, self.shapes = runner, shapes
+
+    def __call__(self, *inputs: Tensor) -> tuple[Tensor, Tensor]:
+        for (name, shape), x in zip(self.shapes.items(), inputs, strict=True):
+            if list(x.shape) != shape:
+                raise BatchError(f"{AOTI_NAME} takes {name} of shape {tuple(shape)} (one frame), got {tuple(x.shape)}; "
+                                 "call it once per frame, or use deploy.compiled_frame_step for batches.")
+        return self.runner(*(x.float().contiguous() for x in inputs))
+
+
+def load_frame_step(folder: str | Path, policy=None) -> DeployedStep:
+    """The frame step from a `depth-wm export --aoti` folder, without compiling (backend "aoti").
+
+    `policy` is the folder's merged policy if already loaded (else it is loaded from `folder`); it is the eager
+    fallback and the reference of the check: the package's output on an example frame must be within its
+    precision's tolerance of the float32 policy. A package built with another torch or for another CPU, or one
+    that fails the check, is not used: a warning says why and the step runs eagerly.
+    """
+    folder = Path(folder)
+    meta_file = folder / AOTI_META
+    if not meta_file.is_file() or not (folder / AOTI_NAME).is_file():
+        raise CheckpointError(f"{folder} has no {AOTI_NAME} (with {AOTI_META}): write it with "
+                              f"`depth-wm export CHECKPOINT {folder} --aoti --overwrite` on this machine.")
+    meta = json.loads(meta_file.read_text())
+    if policy is None:
+        from lerobot_depth_wm.modeling_depth_lewm import DepthLewmPolicy
+
+        policy = DepthLewmPolicy.from_pretrained(folder).eval()
+    precision = meta["precision"]
+    module = deployable_module(policy, precision)
+    eager = DeployedStep(module, module, precision)
+    problem = incompatibility(meta)
+    if problem is not None:
+        warnings.warn(f"load_frame_step: {folder / AOTI_NAME} cannot run here: {problem}. Running eagerly; export "
+                      f"again on this machine (`depth-wm export CHECKPOINT {folder} --aoti --overwrite`).", stacklevel=2)
+        return eager
+    example = example_inputs(policy.config, 1)
+    step = _BatchOne(torch._inductor.aoti_load_package(str(folder / AOTI_NAME)), meta["inputs"])
+    with torch.inference_mode():
+        problem = check_against_fp32(policy, module, precision, step(*example), example)
+    if problem is not None:
+        warnings.warn(f"load_frame_step: {folder / AOTI_NAME}: {problem}; running eagerly.", stacklevel=2)
+        return eager
+    return DeployedStep(module, step, precision, "aoti")
