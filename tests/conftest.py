@@ -25,6 +25,25 @@ sys.path.insert(0, str(TESTS_DIR))  # helper modules (hub_fixtures, eval_fixture
 from eval_fixtures import DEPTH_KEY, RGB_KEY, contract_features  # noqa: E402
 
 
+@pytest.fixture(scope="session", autouse=True)
+def temporary_files_stay_in_the_session_folder(tmp_path_factory):
+    """The temp dir of the tests and of every subprocess they start is a folder of pytest's own (which it
+    rotates), not /tmp: LeRobot leaves a config copy there per `PreTrainedConfig.from_pretrained` (in
+    lerobot-train subprocesses; our own loader leaves none, tests/test_export.py) and torchrun a log folder
+    per launch. Inductor's compile cache stays where it is by default (it is a cache)."""
+    import tempfile
+
+    from torch._inductor.runtime.cache_dir_utils import cache_dir
+
+    patch = pytest.MonkeyPatch()
+    patch.setenv("TORCHINDUCTOR_CACHE_DIR", os.environ.get("TORCHINDUCTOR_CACHE_DIR") or cache_dir())
+    folder = str(tmp_path_factory.mktemp("tmp"))
+    patch.setenv("TMPDIR", folder)
+    patch.setattr(tempfile, "tempdir", folder)
+    yield
+    patch.undo()
+
+
 @dataclass(frozen=True)
 class TinyDataset:
     """Where `make_dataset` wrote a dataset, and its shape."""
