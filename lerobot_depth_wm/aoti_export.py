@@ -62,7 +62,8 @@ def incompatibility(meta: dict) -> str | None:
     missing = sorted(set(meta["cpu_flags"]) - flags)
     if missing:
         shown = ", ".join(missing[:8]) + (f" and {len(missing) - 8} more" if len(missing) > 8 else "")
-        return f"it was built on a {meta['cpu']} and uses instructions this {model} lacks ({shown})"
+        return (f"it was compiled (-march=native) on a {meta['cpu']}, whose instruction-set flags this {model} "
+                f"lacks ({shown})")
     if not meta["cpu_flags"] and meta["cpu"] != model:  # no flags to compare: only the same CPU model is safe
         return f"it was built on a {meta['cpu']}, this is a {model}"
     return None
