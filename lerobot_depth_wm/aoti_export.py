@@ -1,6 +1,7 @@
 """The RGB-only frame step as an AOTInductor package: compiled once by `depth-wm export --aoti`, then loaded by
-every later process in a fraction of a second (0.33 s with its check, 224 px, 2-core AVX2 CPU) where
-`deploy.compiled_frame_step` compiles for 0.5-2 minutes; it runs as fast (benchmarks/RESULTS.md).
+every later process in seconds where `deploy.compiled_frame_step` compiles for 0.5-2 minutes, and runs as fast
+(224 px, 2-core AVX2 CPU: 3.4-4.1 s in a fresh process, policy and check included, against an 81 s compile;
+benchmarks/RESULTS.md).
 
     depth-wm export CHECKPOINT OUT --aoti            # OUT/frame_step.pt2 and OUT/frame_step.json, next to the policy
     step = load_frame_step(OUT)                      # no compiling; checked against OUT's float32 policy
