@@ -1,6 +1,6 @@
 """The RGB-only frame step as an AOTInductor package: compiled once by `depth-wm export --aoti`, then loaded by
 every later process in seconds where `deploy.compiled_frame_step` compiles for 0.5-2 minutes, and runs as fast
-(224 px, 2-core AVX2 CPU: 3.4-4.1 s in a fresh process, policy and check included, against an 81 s compile;
+(224 px, 2-core AVX2 CPU: 3.4-4.4 s in a fresh process, policy and check included, against an 81 s compile;
 benchmarks/RESULTS.md).
 
     depth-wm export CHECKPOINT OUT --aoti            # OUT/frame_step.pt2 and OUT/frame_step.json, next to the policy
@@ -14,10 +14,17 @@ load a package built with another torch or on a CPU with instruction-set flags t
 or compute garbage). It warns, says to export again on this machine, and runs the step eagerly. So build the
 package on the deployment machine or on one with the same CPU model, e.g. as the robot's install step.
 Packages are not pushed to the Hub (`depth-wm push` uploads the policy only).
+
+Start-up: most of the first package load in a process (~3 s of 3.4-4.4 s on a 2-core CPU) is inductor probing
+the CPU's vector ISA by building a test program with the C++ compiler, only to compare it with the package's
+metadata. With `TORCHINDUCTOR_VEC_ISA_OK=1` in the environment inductor trusts the CPU's flags instead (the
+check here has compared them already): 1.6 s. It applies to the whole process, so leave it unset in a process
+that also compiles with an older compiler.
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
 import platform
 import time
@@ -117,6 +124,19 @@ def write_frame_step_package(policy, folder: Path, precision: str = "auto", max_
     return meta
 
 
+def _load_package(path: Path):
+    """torch's AOTI loader. Where no C++ compiler exists (a robot may have none; loading needs none), inductor's
+    vector-ISA probe, which the loader runs only to compare with the package's metadata, fails, and torch then
+    warns that the package is "outdated" and loads it by its legacy route. The flags were compared above, so
+    there the probe is told to trust them (`cpp.vec_isa_ok`; nothing can compile in such a process anyway)."""
+    from torch._inductor import config as inductor_config
+
+    no_compiler = cpp_compiler_problem() is not None
+    trust_flags = inductor_config.patch({"cpp.vec_isa_ok": True}) if no_compiler else contextlib.nullcontext()
+    with trust_flags:
+        return torch._inductor.aoti_load_package(str(path))
+
+
 class _BatchOne:
     """The loaded package, which takes exactly the shapes it was compiled for: a clear error for any other."""
 
@@ -158,7 +178,7 @@ def load_frame_step(folder: str | Path, policy=None) -> DeployedStep:
                       f"again on this machine (`depth-wm export CHECKPOINT {folder} --aoti --overwrite`).", stacklevel=2)
         return eager
     example = example_inputs(policy.config, 1)
-    step = _BatchOne(torch._inductor.aoti_load_package(str(folder / AOTI_NAME)), meta["inputs"])
+    step = _BatchOne(_load_package(folder / AOTI_NAME), meta["inputs"])
     with torch.inference_mode():
         problem = check_against_fp32(policy, module, precision, step(*example), example)
     if problem is not None:

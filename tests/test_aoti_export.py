@@ -2,6 +2,11 @@
 float32 policy does, and is not run where it was not built for (another torch, a CPU lacking its instructions)."""
 
 import json
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
 
 import pytest
 import torch
@@ -43,7 +48,9 @@ def test_aoti_package_loads_without_compiling_matches_the_policy_and_is_refused_
     def no_compiling(*args, **kwargs):
         raise AssertionError("load_frame_step compiled C++")
 
-    with monkeypatch.context() as m:  # loading runs the package's machine code, nothing is compiled
+    # Loading runs the package's machine code: nothing of the model is compiled. (In a fresh process inductor
+    # would first build its tiny vector-ISA probe; here the export already did, and the probe is cached.)
+    with monkeypatch.context() as m:
         m.setattr(cpp_builder.CppBuilder, "build", no_compiling)
         step = aoti_export.load_frame_step(out)
     assert step.backend == "aoti" and step.compiled
@@ -54,6 +61,16 @@ def test_aoti_package_loads_without_compiling_matches_the_policy_and_is_refused_
         assert deploy.max_abs_diff(outputs, tuple(r[i : i + 1] for r in reference)) <= deploy.TOLERANCE[step.precision]
     with pytest.raises(aoti_export.BatchError, match="one frame"):
         step(*inputs)  # batch 3
+
+    # A deployment machine without a C++ compiler (none on PATH): a fresh process loads it, quietly
+    script = (f"from lerobot_depth_wm.aoti_export import load_frame_step\n"
+              f"step = load_frame_step({str(out)!r})\nprint('backend', step.backend)\n")
+    env = {k: v for k, v in os.environ.items() if k not in ("CXX", "CC")} | {"PATH": str(Path(sys.executable).parent)}
+    assert shutil.which("g++", path=env["PATH"]) is None
+    proc = subprocess.run([sys.executable, "-c", script], env=env, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert "backend aoti" in proc.stdout
+    assert "outdated" not in proc.stderr and "mismatch" not in proc.stderr, proc.stderr[-2000:]
 
     # A package from another torch, or from a CPU with instructions this one lacks, is never loaded
     for change, reason in (({"torch": "2.0.0"}, "built with torch 2.0.0"),
