@@ -127,8 +127,9 @@ def write_frame_step_package(policy, folder: Path, precision: str = "auto", max_
 def _load_package(path: Path):
     """torch's AOTI loader. Where no C++ compiler exists (a robot may have none; loading needs none), inductor's
     vector-ISA probe, which the loader runs only to compare with the package's metadata, fails, and torch then
-    warns that the package is "outdated" and loads it by its legacy route. The flags were compared above, so
-    there the probe is told to trust them (`cpp.vec_isa_ok`; nothing can compile in such a process anyway)."""
+    warns that the package is "outdated" and loads it by its legacy route. `incompatibility` has compared the CPU
+    flags already, so there the probe is told to trust them (`cpp.vec_isa_ok`; nothing can compile in such a
+    process anyway)."""
     from torch._inductor import config as inductor_config
 
     no_compiler = cpp_compiler_problem() is not None
