@@ -171,6 +171,20 @@ class PolicyKit:
         batch = torch.utils.data.default_collate(items)
         return self.preprocessor(batch)
 
+    def frame_step_cases(self, merged) -> tuple[tuple, tuple]:
+        """Real inputs of three frame steps (newest frame, past latents, action blocks) and the merged policy's
+        float32 outputs for them (latent, prediction), from clips 0, 5 and 20: the deployed steps' reference."""
+        import torch
+
+        batch = self.batch([0, 5, 20])  # real clips: (3, 4, 3, 32, 32) frames
+        frames, blocks = batch["observation.images.rgb"], merged.action_blocks(batch["action"])
+        N = merged.config.history_size
+        with torch.no_grad():
+            z = merged.encode(frames[:, :N])
+            prediction = merged.predict(z, blocks)[:, -1]
+        assert prediction.abs().max() > 1e-2  # a real signal, not two zeros agreeing
+        return (frames[:, N - 1], z[:, : N - 1], blocks), (z[:, -1], prediction)
+
     def save_trained_like(self, folder) -> object:
         """Save the policy as a training checkpoint would hold it: the zero-initialised RepLinear `branch_b`
         and AdaLN-zero modulation weights made non-zero (so merging and conditioning matter), BatchNorm

@@ -15,18 +15,6 @@ from lerobot_depth_wm import DepthLewmPolicy, aoti_export, deploy
 from lerobot_depth_wm.cli import main as depth_wm
 
 
-def _frames(kit, merged):
-    """Real inputs of three frame steps and their float32 outputs from the merged PyTorch policy."""
-    batch = kit.batch([0, 5, 20])  # real clips: (3, 4, 3, 32, 32) frames
-    frames, blocks = batch["observation.images.rgb"], merged.action_blocks(batch["action"])
-    N = merged.config.history_size
-    with torch.no_grad():
-        z = merged.encode(frames[:, :N])
-        prediction = merged.predict(z, blocks)[:, -1]
-    assert prediction.abs().max() > 1e-2  # a real signal, not two zeros agreeing
-    return (frames[:, N - 1], z[:, : N - 1], blocks), (z[:, -1], prediction)
-
-
 @pytest.mark.slow  # one AOTInductor compile of the tiny model, ~20 s on 2 cores (1 min with max_autotune)
 @pytest.mark.skipif(deploy.cpp_compiler_problem() is not None, reason="inductor needs a C++ compiler")
 def test_aoti_package_loads_without_compiling_matches_the_policy_and_is_refused_elsewhere(
@@ -41,7 +29,7 @@ def test_aoti_package_loads_without_compiling_matches_the_policy_and_is_refused_
     assert meta["torch"] == torch.__version__ and meta["precision"] == deploy.resolve_precision("auto")
     assert meta["max_autotune"] is False
     merged = DepthLewmPolicy.from_pretrained(out).eval()
-    inputs, reference = _frames(kit, merged)
+    inputs, reference = kit.frame_step_cases(merged)
 
     from torch._inductor import cpp_builder
 

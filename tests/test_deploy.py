@@ -16,15 +16,8 @@ def exported(tiny_rgbd, policy_kit, tmp_path):
     kit.save_trained_like(tmp_path / "ckpt")
     assert depth_wm(["export", str(tmp_path / "ckpt"), str(tmp_path / "out")]) == 0
     merged = DepthLewmPolicy.from_pretrained(tmp_path / "out").eval()
-    batch = kit.batch([0, 5, 20])  # real clips: (3, 4, 3, 32, 32) frames
-    frames, blocks = batch["observation.images.rgb"], merged.action_blocks(batch["action"])
-    N = merged.config.history_size
-    with torch.no_grad():
-        z = merged.encode(frames[:, :N])
-        prediction = merged.predict(z, blocks)[:, -1]
-    inputs = (frames[:, N - 1], z[:, : N - 1], blocks)
-    assert prediction.abs().max() > 1e-2  # a real signal, not two zeros agreeing
-    return merged, inputs, (z[:, -1], prediction)
+    inputs, reference = kit.frame_step_cases(merged)
+    return merged, inputs, reference
 
 
 def _max_diff(outputs, reference) -> float:
