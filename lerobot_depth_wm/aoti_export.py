@@ -26,10 +26,8 @@ from __future__ import annotations
 
 import contextlib
 import json
-import platform
 import time
 import warnings
-from functools import cache
 from pathlib import Path
 
 import torch
@@ -43,23 +41,11 @@ from lerobot_depth_wm.deploy import (
     resolve_precision,
 )
 from lerobot_depth_wm.errors import BatchError, CheckpointError, ConfigError
+from lerobot_depth_wm.model.teacher import cpu_identity  # the CPU's flags, also what picks AMX bf16
 from lerobot_depth_wm.onnx_export import example_inputs
 
 AOTI_NAME = "frame_step.pt2"
 AOTI_META = "frame_step.json"
-
-
-@cache
-def cpu_identity() -> tuple[str, frozenset[str]]:
-    """(CPU model name, its instruction-set flags): Linux's /proc/cpuinfo; elsewhere platform's name, no flags."""
-    try:
-        info = Path("/proc/cpuinfo").read_text()
-    except OSError:
-        return f"{platform.machine()} {platform.processor()}".strip(), frozenset()
-    fields = dict(line.split(":", 1) for line in info.splitlines() if ":" in line)  # the last processor's
-    fields = {k.strip(): v.strip() for k, v in fields.items()}
-    flags = fields.get("flags") or fields.get("Features") or ""  # x86 / arm64
-    return fields.get("model name", platform.machine()), frozenset(flags.split())
 
 
 def incompatibility(meta: dict) -> str | None:
@@ -101,7 +87,7 @@ def write_frame_step_package(policy, folder: Path, precision: str = "auto", max_
         torch._inductor.aoti_compile_and_package(program, package_path=str(package), inductor_configs=options)
     compile_s = time.perf_counter() - start
     with torch.inference_mode():
-        outputs = torch._inductor.aoti_load_package(str(package))(*example)
+        outputs = _load_package(package)(*example)
     problem = check_against_fp32(policy, module, precision, outputs, example)
     if problem is not None:
         package.unlink()

@@ -11,6 +11,7 @@ The result is cast to the student's dtype and leaves inference mode, so the loss
 
 from __future__ import annotations
 
+import platform
 from functools import cache
 from pathlib import Path
 
@@ -20,12 +21,21 @@ from torch.func import functional_call
 
 
 @cache
+def cpu_identity() -> tuple[str, frozenset[str]]:
+    """(CPU model name, its instruction-set flags): Linux's /proc/cpuinfo; elsewhere platform's name, no flags."""
+    try:
+        info = Path("/proc/cpuinfo").read_text()
+    except OSError:
+        return f"{platform.machine()} {platform.processor()}".strip(), frozenset()
+    fields = dict(line.split(":", 1) for line in info.splitlines() if ":" in line)  # the last processor's
+    fields = {k.strip(): v.strip() for k, v in fields.items()}
+    flags = fields.get("flags") or fields.get("Features") or ""  # x86 / arm64
+    return fields.get("model name", platform.machine()), frozenset(flags.split())
+
+
 def cpu_has_amx() -> bool:
     """Whether this CPU has AMX bf16 tiles (bf16 matmuls several times faster than fp32); Linux only."""
-    try:
-        return "amx_bf16" in Path("/proc/cpuinfo").read_text()
-    except OSError:
-        return False
+    return "amx_bf16" in cpu_identity()[1]
 
 
 def teacher_pass_dtype(setting: str, device: torch.device) -> torch.dtype | None:
