@@ -43,7 +43,7 @@ from lerobot_depth_wm import DepthLewmPolicy
 from lerobot_depth_wm.aoti_export import load_frame_step, write_frame_step_package
 from lerobot_depth_wm.deploy import compiled_frame_step, max_abs_diff
 from lerobot_depth_wm.export import merge_policy
-from lerobot_depth_wm.onnx_export import FrameStep, example_inputs, export_onnx
+from lerobot_depth_wm.onnx_export import FrameStep, export_onnx
 from lerobot_depth_wm.planning import cem_plan
 
 # The LeWM reference's public code (HF ViT encoder, ARPredictor, SIGReg; 18.03M parameters), measured on
@@ -188,7 +188,7 @@ def bench_deployment(name: str, device: str, n: int) -> None:
             p.normal_(std=0.02)
     merged = merge_policy(policy).to(device)
     vanilla = DepthLewmPolicy(dataclasses.replace(cfg, replinear_rank=0)).to(device).eval()
-    x = [t.to(device) for t in example_inputs(cfg, 1)]
+    x = [t.to(device) for t in FrameStep.example_inputs(cfg, 1)]
     reference = FrameStep(merged.model).eval()
     paths = {"pytorch fp32 eager": reference}
     if device == "cpu":

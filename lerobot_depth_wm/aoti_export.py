@@ -42,7 +42,7 @@ from lerobot_depth_wm.deploy import (
 )
 from lerobot_depth_wm.errors import BatchError, CheckpointError, ConfigError
 from lerobot_depth_wm.model.teacher import cpu_identity  # the CPU's flags, also what picks AMX bf16
-from lerobot_depth_wm.onnx_export import example_inputs
+from lerobot_depth_wm.onnx_export import FrameStep
 
 AOTI_NAME = "frame_step.pt2"
 AOTI_META = "frame_step.json"
@@ -75,7 +75,7 @@ def write_frame_step_package(policy, folder: Path, precision: str = "auto", max_
     if problem is not None:
         raise ConfigError(f"--aoti needs a C++ compiler for inductor ({problem}): install g++ (or clang) and export "
                           "again, or deploy with ONNX Runtime (--onnx).")
-    example = example_inputs(policy.config, 1)
+    example = FrameStep.example_inputs(policy.config, 1)
     package = folder / AOTI_NAME
     start = time.perf_counter()
     with torch.no_grad(), warnings.catch_warnings():
@@ -164,7 +164,7 @@ def load_frame_step(folder: str | Path, policy=None) -> DeployedStep:
         warnings.warn(f"load_frame_step: {folder / AOTI_NAME} cannot run here: {problem}. Running eagerly; export "
                       f"again on this machine (`depth-wm export CHECKPOINT {folder} --aoti --overwrite`).", stacklevel=2)
         return eager
-    example = example_inputs(policy.config, 1)
+    example = FrameStep.example_inputs(policy.config, 1)
     step = _BatchOne(_load_package(folder / AOTI_NAME), meta["inputs"])
     with torch.inference_mode():
         problem = check_against_fp32(policy, module, precision, step(*example), example)

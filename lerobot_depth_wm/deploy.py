@@ -37,7 +37,7 @@ from torch import Tensor, nn
 
 from lerobot_depth_wm.errors import ConfigError
 from lerobot_depth_wm.model.teacher import cpu_has_amx
-from lerobot_depth_wm.onnx_export import FrameStep, example_inputs
+from lerobot_depth_wm.onnx_export import FrameStep
 
 PRECISIONS = {"bf16": torch.bfloat16, "fp32": torch.float32}  # and "auto": bf16 with AMX, fp32 without
 TOLERANCE = {"bf16": 2e-2, "fp32": 1e-4}  # max abs difference to the float32 PyTorch policy (tests)
@@ -49,15 +49,19 @@ def max_abs_diff(outputs: tuple[Tensor, ...], reference: tuple[Tensor, ...]) -> 
 
 
 class CastFrameStep(nn.Module):
-    """`FrameStep` over a copy of the model in `dtype`: float32 inputs and outputs, `dtype` inside."""
+    """A step over a copy of the model in `dtype`: float32 inputs and outputs, `dtype` inside.
 
-    def __init__(self, model: nn.Module, dtype: torch.dtype):
+    `step` is `FrameStep` (deployment) or another module of its signature, (image, latents, action blocks) ->
+    (latent, prediction), with an `example_inputs(config, batch_size)` (the monitor's `SurpriseStep`).
+    """
+
+    def __init__(self, model: nn.Module, dtype: torch.dtype, step: type[nn.Module] = FrameStep):
         super().__init__()
         self.dtype = dtype
-        self.step = FrameStep(copy.deepcopy(model).to(dtype)).eval()
+        self.step = step(copy.deepcopy(model).to(dtype)).eval()
 
-    def forward(self, image: Tensor, past_latents: Tensor, action_blocks: Tensor) -> tuple[Tensor, Tensor]:
-        z, pred = self.step(image.to(self.dtype), past_latents.to(self.dtype), action_blocks.to(self.dtype))
+    def forward(self, image: Tensor, latents: Tensor, action_blocks: Tensor) -> tuple[Tensor, Tensor]:
+        z, pred = self.step(image.to(self.dtype), latents.to(self.dtype), action_blocks.to(self.dtype))
         return z.float(), pred.float()
 
 
@@ -78,10 +82,12 @@ class DeployedStep:
     def compiled(self) -> bool:
         return self.backend != "eager"
 
-    def __call__(self, image: Tensor, past_latents: Tensor, action_blocks: Tensor) -> tuple[Tensor, Tensor]:
-        # TorchDynamo re-traces under freezing if a new batch size recompiles the in-process step
+    def __call__(self, image: Tensor, latents: Tensor, action_blocks: Tensor) -> tuple[Tensor, Tensor]:
+        # Contiguous, as the graph was compiled: a permuted (H, W, 3) camera frame would fail its stride guard
+        # and compile it again. TorchDynamo re-traces under freezing if a new batch size recompiles it.
+        inputs = (image.contiguous(), latents.contiguous(), action_blocks.contiguous())
         with torch.inference_mode(), (frozen_weights() if self.backend == "inductor" else contextlib.nullcontext()):
-            return self._fn(image, past_latents, action_blocks)
+            return self._fn(*inputs)
 
 
 def frozen_weights():
@@ -116,9 +122,9 @@ def resolve_precision(precision: str) -> str:
     return precision
 
 
-def deployable_module(policy, precision: str) -> CastFrameStep:
-    """The frame step of a merged, eval-mode, CPU, RGB-only ViT policy in `precision` ("bf16" / "fp32"),
-    without gradients; ConfigError for a policy that has no such step."""
+def deployable_module(policy, precision: str, step: type[nn.Module] = FrameStep) -> CastFrameStep:
+    """The `step` (default the frame step) of a merged, eval-mode, CPU, RGB-only ViT policy in `precision`
+    ("bf16" / "fp32"), without gradients; ConfigError for a policy that has no such step."""
     if policy.config.encoder_type != "vit" or policy.model.state_encoder is not None:
         raise ConfigError(
             "The compiled frame step is the RGB-only ViT world model's; this policy has "
@@ -126,13 +132,17 @@ def deployable_module(policy, precision: str) -> CastFrameStep:
         )
     if any(p.device.type != "cpu" for p in policy.parameters()):
         raise ConfigError("The compiled frame step is for CPU deployment: move the policy to the CPU first.")
-    module = CastFrameStep(policy.model, PRECISIONS[precision]).eval()
+    module = CastFrameStep(policy.model, PRECISIONS[precision], step).eval()
     module.requires_grad_(False)
     return module
 
 
-def compiled_frame_step(policy, precision: str = "auto", compile: bool = True, max_autotune: bool = True) -> DeployedStep:
+def compiled_frame_step(policy, precision: str = "auto", compile: bool = True, max_autotune: bool = True,
+                        step: type[nn.Module] = FrameStep) -> DeployedStep:
     """The RGB-only frame step of a merged, eval-mode, CPU policy, compiled for batch-1 latency.
+
+    `step` selects the graph: `FrameStep` (encode the newest frame, predict the next latent) or another step
+    of its signature, such as the surprise monitor's `SurpriseStep`.
 
     `compile=False` gives the eager module (the same numbers). `max_autotune` lets inductor benchmark its C++
     GEMM templates against oneDNN per matmul shape (the faster choice; without it, compiling is quicker and
@@ -143,7 +153,7 @@ def compiled_frame_step(policy, precision: str = "auto", compile: bool = True, m
     compiler that gets it wrong also falls back to eager, with a warning.
     """
     precision = resolve_precision(precision)
-    module = deployable_module(policy, precision)
+    module = deployable_module(policy, precision, step)
     eager = DeployedStep(module, module, precision)
     if not compile:
         return eager
@@ -157,7 +167,7 @@ def compiled_frame_step(policy, precision: str = "auto", compile: bool = True, m
     compiled = torch.compile(module, options=options)
     # Example inputs made outside inference mode, like a caller's frames: inference tensors would fail
     # TorchDynamo's guards on the first real frame, which would then compile the step a second time.
-    example = example_inputs(policy.config, 1)
+    example = step.example_inputs(policy.config, 1)
     start = time.perf_counter()
     try:
         with torch.inference_mode(), frozen_weights(), warnings.catch_warnings():
@@ -186,7 +196,7 @@ def check_against_fp32(policy, module: CastFrameStep, precision: str, outputs: t
     """
     with torch.inference_mode():  # the eager step, and the float32 policy (what TOLERANCE is measured to)
         eager_out = module(*example)
-        expected = eager_out if precision == "fp32" else CastFrameStep(policy.model, torch.float32)(*example)
+        expected = eager_out if precision == "fp32" else CastFrameStep(policy.model, torch.float32, type(module.step))(*example)
     diff, eager_diff = max_abs_diff(outputs, expected), max_abs_diff(eager_out, expected)
     allowed = max(TOLERANCE[precision], 2 * eager_diff)
     if diff <= allowed:  # False for NaN

@@ -41,12 +41,12 @@ class FrameStep(nn.Module):
         pred = self.model.predictor(history, self.model.condition(action_blocks))  # (B, N, D)
         return z, pred[:, -1]
 
-
-def example_inputs(config, batch_size: int = 1) -> tuple[Tensor, Tensor, Tensor]:
-    """Inputs of the configured shape: a frame, N-1 past latents and N action blocks."""
-    S, N, D = config.image_size, config.history_size, config.embed_dim
-    fA = config.frameskip * config.action_dim
-    return torch.rand(batch_size, 3, S, S), torch.randn(batch_size, N - 1, D), torch.randn(batch_size, N, fA)
+    @staticmethod
+    def example_inputs(config, batch_size: int = 1) -> tuple[Tensor, Tensor, Tensor]:
+        """Inputs of the configured shape: a frame, N-1 past latents and N action blocks."""
+        S, N, D = config.image_size, config.history_size, config.embed_dim
+        fA = config.frameskip * config.action_dim
+        return torch.rand(batch_size, 3, S, S), torch.randn(batch_size, N - 1, D), torch.randn(batch_size, N, fA)
 
 
 def export_onnx(policy, path: Path) -> Path:
@@ -70,7 +70,7 @@ def export_onnx(policy, path: Path) -> Path:
     with torch.no_grad(), warnings.catch_warnings():
         warnings.simplefilter("ignore", (FutureWarning, UserWarning))  # exporter-internal notices, not ours
         program = torch.onnx.export(
-            step, example_inputs(policy.config, 2), input_names=list(INPUT_NAMES), output_names=list(OUTPUT_NAMES),
+            step, FrameStep.example_inputs(policy.config, 2), input_names=list(INPUT_NAMES), output_names=list(OUTPUT_NAMES),
             dynamic_shapes=dynamic, opset_version=OPSET, dynamo=True, verbose=False,
         )
     program.save(str(path))
