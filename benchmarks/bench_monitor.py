@@ -1,12 +1,13 @@
 """Monitor speed: real-time factor of `depth-wm monitor` (stream seconds per wall second) at 64 and 224 px.
 
-    python benchmarks/bench_monitor.py [--frames 100] [--sizes 64,224] [--device cpu]
+    python benchmarks/bench_monitor.py [--frames 100] [--sizes 64,224] [--device cpu] [--modes eager,compiled]
 
 For each size, renders one synthetic `field` robolog episode (10 Hz) at that size and runs the full monitor
 (robolog reader, resampling, odometry actions, encode + predict per frame, outputs) with a randomly
 initialised policy of the matching shipped configuration: configs/depth_lewm_cpu.json at 64 px,
 configs/depth_lewm_paper.json at 224 px (speed does not depend on the weights). Prints the real-time factor
-(> 1: faster than the robot produces frames) and the milliseconds per frame.
+(> 1: faster than the robot produces frames) and the milliseconds per frame, for the eager monitor and for
+`--compile` (one compiled graph per model step, CPU; its one-off compile time is printed, not counted).
 """
 
 from __future__ import annotations
@@ -53,7 +54,11 @@ def main() -> None:
     p.add_argument("--frames", type=int, default=100)
     p.add_argument("--sizes", default="64,224")
     p.add_argument("--device", default="cpu")
+    p.add_argument("--modes", default="eager,compiled", help="eager and/or compiled (--compile, CPU only)")
     args = p.parse_args()
+    modes = [m for m in args.modes.split(",") if m]
+    if not set(modes) <= {"eager", "compiled"}:
+        p.error(f"--modes {args.modes}: pick from eager,compiled")
     from dataset_conversion.sources import synthetic
     from lerobot_depth_wm.monitor.cli import monitor_source
 
@@ -62,11 +67,14 @@ def main() -> None:
         for size in (int(s) for s in args.sizes.split(",")):
             logs = synthetic.render("field", Path(tmp) / f"logs{size}", 1, args.frames, size, seed=0)
             policy = random_policy(size, Path(tmp) / f"policy{size}", args.device)
-            s = monitor_source(str(policy), str(logs), Path(tmp) / f"out{size}", calibrate_seconds=2.0,
-                               device=args.device, log=lambda *_: None)
-            print(f"{size:>4} px: real-time factor {s['real_time_factor']:.1f} "
-                  f"({s['stream_seconds']:.1f} s of 10 Hz stream in {s['wall_seconds']:.1f} s, "
-                  f"{1000 * s['wall_seconds'] / s['n_frames']:.1f} ms/frame)")
+            for mode in modes:
+                said: list[str] = []
+                s = monitor_source(str(policy), str(logs), Path(tmp) / f"out{size}{mode}", calibrate_seconds=2.0,
+                                   device=args.device, compile=mode == "compiled", log=lambda *a: said.extend(a))
+                step = [line for line in said if line.startswith("Monitor step")]
+                print(f"{size:>4} px, {mode:>8}: real-time factor {s['real_time_factor']:.1f} "
+                      f"({s['stream_seconds']:.1f} s of 10 Hz stream in {s['wall_seconds']:.1f} s, "
+                      f"{1000 * s['wall_seconds'] / s['n_frames']:.1f} ms/frame){'; ' + step[0] if step else ''}")
 
 
 if __name__ == "__main__":

@@ -150,3 +150,71 @@ def test_monitor_api_matches_the_offline_surprise(tiny_rgb, untrained_policy):
     assert online[4] == pytest.approx(float(offline[0]), rel=1e-4)
     with pytest.raises(Exception, match="episodes"):
         open_stream("dataset", str(tiny_rgb.root), episodes=[7])
+
+
+def _conditioned(model):
+    """`model` with its zero-initialised AdaLN-zero modulation made non-zero, so actions move the prediction."""
+    torch.manual_seed(0)
+    with torch.no_grad():
+        for name, p in model.policy.named_parameters():
+            if "adaLN_modulation" in name:
+                p.normal_(std=0.05)
+    return model
+
+
+def _surprises(monitor, items) -> list:
+    return [monitor.step(i.frame, i.action) for i in items]
+
+
+def test_the_monitor_step_as_one_graph_gives_the_eager_surprise(tiny_rgb, untrained_policy, monkeypatch):
+    """SurpriseStep (what --compile compiles) computes the eager monitor's numbers; with no C++ compiler it
+    warns and runs that graph eagerly."""
+    from lerobot_depth_wm import deploy
+    from lerobot_depth_wm.eval.data import load_policy, parse_source
+
+    model = _conditioned(load_policy(parse_source(f"m={untrained_policy}"), "cpu"))
+    items = list(open_stream("dataset", str(tiny_rgb.root)).frames)  # 2 episodes: the history restarts once
+    monkeypatch.setattr(deploy, "cpp_compiler_problem", lambda: "InvalidCxxCompiler: none found")
+    with pytest.warns(UserWarning, match="no C\\+\\+ compiler"):
+        graph = SurpriseMonitor(model, compile=True, precision="fp32")
+    assert graph.compiled_step.backend == "eager" and graph.compiled_step.precision == "fp32"
+    expected, got = _surprises(SurpriseMonitor(model), items), _surprises(graph, items)
+    assert [s is None for s in got] == [s is None for s in expected] and got.count(None) == 6
+    values = [(g, e) for g, e in zip(got, expected) if e is not None]
+    assert len({round(e, 6) for _, e in values}) > 10  # real, varying surprises
+    assert all(g == pytest.approx(e, rel=1e-5, abs=1e-8) for g, e in values)
+
+
+def test_monitor_compile_flags_need_compile_and_a_cpu(tmp_path, tiny_rgb, untrained_policy, capsys):
+    for flags in (["--precision", "bf16"], ["--no-autotune"]):
+        code = main(["monitor", str(untrained_policy), str(tiny_rgb.root), "--out", str(tmp_path / "o"), *flags])
+        assert code == 1 and f"{flags[0]} sets how the monitor's step is compiled; add --compile" in capsys.readouterr().err
+    with pytest.raises(Exception, match="compiles the monitor's step for the CPU"):
+        SurpriseMonitor(str(untrained_policy), device="cuda", compile=True)
+    assert not (tmp_path / "o").exists()
+
+
+@pytest.mark.slow  # compiling takes ~35 s on 2 cores
+@pytest.mark.skipif(__import__("lerobot_depth_wm.deploy").deploy.cpp_compiler_problem() is not None,
+                    reason="inductor needs a C++ compiler")
+def test_the_compiled_monitor_matches_the_eager_one_and_compiles_once(tiny_rgb, untrained_policy, monkeypatch):
+    from torch._inductor import freezing
+
+    from lerobot_depth_wm.eval.data import load_policy, parse_source
+
+    compiles, freeze = [], freezing.freeze
+
+    def counting_freeze(*args, **kwargs):  # the real freeze, once per graph inductor compiles
+        compiles.append(1)
+        return freeze(*args, **kwargs)
+
+    monkeypatch.setattr(freezing, "freeze", counting_freeze)
+    model = _conditioned(load_policy(parse_source(f"m={untrained_policy}"), "cpu"))
+    items = list(open_stream("dataset", str(tiny_rgb.root)).frames)
+    fast = SurpriseMonitor(model, compile=True, precision="fp32", max_autotune=False)
+    assert fast.compiled_step.backend == "inductor" and len(compiles) == 1
+    expected, got = _surprises(SurpriseMonitor(model), items), _surprises(fast, items)
+    assert [s is None for s in got] == [s is None for s in expected]
+    assert all(g == pytest.approx(e, rel=1e-4, abs=1e-7) for g, e in zip(got, expected) if e is not None)
+    # camera frames (permuted H, W, 3 arrays), placeholders and full histories all ran the one compiled graph
+    assert len(compiles) == 1

@@ -103,12 +103,18 @@ def monitor_source(
     reader_options=None,
     action_from: str = "poses",
     device: str | None = None,
+    compile: bool = False,
+    precision: str = "auto",
+    max_autotune: bool = True,
     log=print,
 ) -> dict:
     """Monitor `source` with `policy`; writes the outputs to `out_dir` and returns the events.json content."""
     if not 0 < percentile <= 100 or scale <= 0:
         raise ConfigError(f"--percentile must be in (0, 100] and --scale > 0; got {percentile}, {scale}.")
-    monitor = SurpriseMonitor(policy, device)
+    monitor = SurpriseMonitor(policy, device, compile=compile, precision=precision, max_autotune=max_autotune)
+    if monitor.compiled_step is not None:
+        step = monitor.compiled_step
+        log(f"Monitor step: {step.backend}, {step.precision}" + (f", compiled in {step.compile_s:.0f} s" if step.compiled else ""))
     calibration: dict = {"percentile": percentile, "scale": scale}
     if reference is not None:
         ref = monitor_stream(monitor, open_stream("dataset", reference, episodes=reference_episodes), "reference")
@@ -182,6 +188,15 @@ def configure_monitor_parser(parser: argparse.ArgumentParser) -> None:
     for role in ("rgb", "depth", "odom", "cmd", "camera-info"):
         parser.add_argument(f"--{role}-topic", default=None, help=f"bag: the {role.replace('-', ' ')} topic.")
     parser.add_argument("--device", default=None, help="torch device (default: cuda when available).")
+    parser.add_argument("--compile", action="store_true",
+                        help="CPU: run each model step as one graph compiled by torch.compile. On a 2-core AVX2 CPU it "
+                             "started in 1-2.5 min and then ran 1.4x (224 px) to 2.2x (64 px) faster per frame; worth it for "
+                             "long or live streams (README, Monitoring).")
+    parser.add_argument("--precision", choices=["auto", "bf16", "fp32"], default=None,
+                        help="with --compile: the step's precision (default auto: bf16 on CPUs with AMX, fp32 elsewhere).")
+    parser.add_argument("--no-autotune", action="store_true",
+                        help="with --compile: skip timing inductor's GEMM kernels: compiles 2-2.6x sooner, but the step ran "
+                             "15-45%% slower (2-core AVX2 CPU, fp32).")
     parser.add_argument("--out", default="outputs/monitor", help="output folder (default outputs/monitor).")
 
 
@@ -197,6 +212,10 @@ def _indices(text: str | None, flag: str) -> list[int] | None:
 def run_monitor(args: argparse.Namespace) -> int:
     from dataset_conversion.sources.base import ReaderOptions
 
+    if (args.precision is not None or args.no_autotune) and not args.compile:
+        flag = "--precision" if args.precision is not None else "--no-autotune"
+        raise ConfigError(f"{flag} sets how the monitor's step is compiled; add --compile (CPU) or drop {flag}.")
+
     options = ReaderOptions(rgb_topic=args.rgb_topic, depth_topic=args.depth_topic, odom_topic=args.odom_topic,
                             cmd_topic=args.cmd_topic, camera_info_topic=args.camera_info_topic, topic_map=args.topics)
     monitor_source(
@@ -205,6 +224,7 @@ def run_monitor(args: argparse.Namespace) -> int:
         episodes=_indices(args.episodes, "--episodes"), percentile=args.percentile, scale=args.scale,
         calibrate_seconds=args.calibrate_seconds, merge_gap=args.merge_gap, top_events=args.top_events,
         fps=args.fps, reader_options=options, action_from=args.action_from, device=args.device,
+        compile=args.compile, precision=args.precision or "auto", max_autotune=not args.no_autotune,
     )
     return 0
 

@@ -10,6 +10,12 @@ the frame is encoded and, once `history_size` latents are held, its surprise is
 the squared error of `policy.surprise` (eval/surprise.py) computed incrementally: each frame is encoded
 once. Actions are normalised with the checkpoint's saved preprocessor. Memory is constant: N latents and
 N * frameskip actions.
+
+`compile=True` (CPU) runs each model step as one graph, `SurpriseStep` (encode the new frame, predict it from
+the history), compiled by torch.compile with frozen weights as the deployed frame step is (deploy.py; bf16
+where the CPU has AMX under precision "auto", checked against the float32 model at start-up, eager with a
+warning where no C++ compiler exists). Compiling takes 1-2.5 minutes for the paper's 224-px model on 2 cores,
+once per process; the step is then 1.4x faster there (benchmarks/RESULTS.md, "Online surprise monitor").
 """
 
 from __future__ import annotations
@@ -19,8 +25,32 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from torch import Tensor, nn
 
 from dataset_conversion.depth import crop_resize_rgb
+from lerobot_depth_wm.errors import ConfigError
+
+
+class SurpriseStep(nn.Module):
+    """One model step of the monitor (eval mode): the new frame's latent and the prediction of it from the
+    N latents before it (the same numbers as `policy.encode` and `policy.predict(...)[:, -1]`)."""
+
+    def __init__(self, model: nn.Module):
+        super().__init__()
+        self.model = model  # LeWorldModel
+
+    def forward(self, image: Tensor, history: Tensor, action_blocks: Tensor) -> tuple[Tensor, Tensor]:
+        B = image.shape[0]
+        z = self.model.projector(self.model.encoder(image)).view(B, -1)  # (B, 3, S, S) -> (B, D)
+        pred = self.model.predictor(history, self.model.condition(action_blocks))  # (B, N, D), (B, N, fA) -> (B, N, D)
+        return z, pred[:, -1]  # the prediction of this frame's latent
+
+    @staticmethod
+    def example_inputs(config, batch_size: int = 1) -> tuple[Tensor, Tensor, Tensor]:
+        """Inputs of the configured shape: a frame, N latents and N action blocks."""
+        S, N, D = config.image_size, config.history_size, config.embed_dim
+        fA = config.frameskip * config.action_dim
+        return torch.rand(batch_size, 3, S, S), torch.randn(batch_size, N, D), torch.randn(batch_size, N, fA)
 
 
 class SurpriseMonitor:
@@ -29,21 +59,35 @@ class SurpriseMonitor:
     Args:
         policy: a pretrained folder (or Hub repo id) of a depth_lewm policy, or an `EvalModel`.
         device: torch device (default: cuda when available).
+        compile: run each model step as one compiled graph (CPU only; see the module docstring).
+        precision: of the compiled step, "auto" (bf16 on CPUs with AMX, else fp32), "bf16" or "fp32".
+        max_autotune: let inductor time its GEMM kernels while compiling (a faster step; False compiles 2-3x
+            sooner).
     Example:
         monitor = SurpriseMonitor("outputs/demo/export/depth_reg")
         for frame, action in stream:            # frame (H, W, 3) uint8 RGB, action (3,) or None
             s = monitor.step(frame, action)      # None until the history is full
     """
 
-    def __init__(self, policy, device: str | None = None):
+    def __init__(self, policy, device: str | None = None, compile: bool = False, precision: str = "auto",
+                 max_autotune: bool = True):
+        if compile and device not in (None, "cpu"):
+            raise ConfigError(f"compile=True compiles the monitor's step for the CPU; got device={device!r}. "
+                              "Pass device='cpu', or leave compile off on a GPU.")
         if isinstance(policy, (str, Path)):
             from lerobot_depth_wm.eval.data import load_policy, parse_source
 
-            policy = load_policy(parse_source(f"model={policy}"), device)
+            policy = load_policy(parse_source(f"model={policy}"), "cpu" if compile else device)
         self.model = policy
         self.history_size = policy.history_size
         self.frameskip = policy.frameskip
         self.image_size = policy.image_size[0]
+        self.compiled_step = None  # deploy.DeployedStep of SurpriseStep when compile=True
+        if compile:
+            from lerobot_depth_wm.deploy import compiled_frame_step
+
+            self.compiled_step = compiled_frame_step(policy.policy.eval(), precision, max_autotune=max_autotune,
+                                                     step=SurpriseStep)
         self.reset()
 
     def reset(self) -> None:
@@ -52,7 +96,6 @@ class SurpriseMonitor:
         self._actions: deque[np.ndarray] = deque(maxlen=self.history_size * self.frameskip)  # (A,) raw
         self._frames_seen = 0
 
-    @torch.inference_mode()
     def step(self, frame: np.ndarray, action: np.ndarray | None = None) -> float | None:
         """One camera frame (H, W, 3) uint8 RGB and the raw action executed since the previous frame.
 
@@ -67,13 +110,32 @@ class SurpriseMonitor:
             return None
         if frame.shape[:2] != (self.image_size, self.image_size):
             frame = crop_resize_rgb(frame, self.image_size)  # the converter's centred crop + resize
-        z = self.model.encode(torch.from_numpy(np.ascontiguousarray(frame)).permute(2, 0, 1)[None])[0]  # (D,)
-        surprise = None
-        n_actions = self.history_size * self.frameskip
-        if len(self._latents) == self.history_size and len(self._actions) == n_actions:
+        image = torch.from_numpy(np.ascontiguousarray(frame)).permute(2, 0, 1)[None]  # (1, 3, S, S) uint8
+        full = len(self._latents) == self.history_size and len(self._actions) == self.history_size * self.frameskip
+        if full:
             history = torch.stack(list(self._latents))[None]  # (1, N, D)
             actions = torch.from_numpy(self.model.normalize_actions(np.stack(self._actions)))[None]  # (1, N f, A)
-            predicted = self.model.predict(history, actions)[0, -1]  # (D,) the prediction of this frame
-            surprise = float((predicted - z).pow(2).mean())
+        if self.compiled_step is not None:
+            z, predicted = self._compiled(image, history if full else None, actions if full else None)
+        else:
+            with torch.inference_mode():
+                z = self.model.encode(image)[0]  # (D,)
+                predicted = self.model.predict(history, actions)[0, -1] if full else None  # (D,) this frame's prediction
         self._latents.append(z)
-        return surprise
+        return float((predicted - z).pow(2).mean()) if full else None
+
+    def _compiled(self, image: torch.Tensor, history: torch.Tensor | None, actions: torch.Tensor | None):
+        """(1, 3, S, S) uint8, (1, N, D), (1, N f, A) normalised -> z (D,), the prediction (D,) through the
+        compiled step; until the history is full it runs on placeholders and only z is used.
+
+        Runs outside inference mode (the step enters it): inputs made inside it are inference tensors, which
+        fail the compiled graph's guards and would compile it a second time at the first frame."""
+        step = self.compiled_step
+        policy = self.model.policy
+        if history is None:  # one graph for every step: the prediction is discarded
+            _, history, blocks = SurpriseStep.example_inputs(policy.config, 1)
+            history, blocks = history.zero_(), blocks.zero_()
+        else:
+            blocks = policy.action_blocks(actions)  # (1, N, f A)
+        z, predicted = step(image.float() / 255.0, history, blocks)
+        return z[0], predicted[0]
