@@ -15,6 +15,10 @@ or compute garbage). It warns, says to export again on this machine, and runs th
 package on the deployment machine or on one with the same CPU model, e.g. as the robot's install step.
 Packages are not pushed to the Hub (`depth-wm push` uploads the policy only).
 
+`depth-wm export CHECKPOINT OUT --aoti-monitor` packages the surprise monitor's step the same way
+(`surprise_step.pt2`, the graph of `monitor.online.SurpriseStep`); `SurpriseMonitor(OUT, compile=True)` and
+`depth-wm monitor OUT ... --compile` then load it instead of compiling.
+
 Start-up: most of the first package load in a process (~3 s of 3.4-4.4 s on a 2-core CPU) is inductor probing
 the CPU's vector ISA by building a test program with the C++ compiler, only to compare it with the package's
 metadata. With `TORCHINDUCTOR_VEC_ISA_OK=1` in the environment inductor trusts the CPU's flags instead (the
@@ -28,6 +32,7 @@ import contextlib
 import json
 import time
 import warnings
+from inspect import signature
 from pathlib import Path
 
 import torch
@@ -42,10 +47,19 @@ from lerobot_depth_wm.deploy import (
 )
 from lerobot_depth_wm.errors import BatchError, CheckpointError, ConfigError
 from lerobot_depth_wm.model.teacher import cpu_identity  # the CPU's flags, also what picks AMX bf16
+from lerobot_depth_wm.monitor.online import SurpriseStep
 from lerobot_depth_wm.onnx_export import FrameStep
 
-AOTI_NAME = "frame_step.pt2"
-AOTI_META = "frame_step.json"
+PACKAGES = {FrameStep: ("frame_step", "--aoti"), SurpriseStep: ("surprise_step", "--aoti-monitor")}  # file stem, export flag
+
+
+def package_files(step: type = FrameStep) -> tuple[str, str]:
+    """The package's file names for `step`: (the .pt2 package, its .json metadata)."""
+    stem = PACKAGES[step][0]
+    return f"{stem}.pt2", f"{stem}.json"
+
+
+AOTI_NAME, AOTI_META = package_files(FrameStep)
 
 
 def incompatibility(meta: dict) -> str | None:
@@ -63,20 +77,22 @@ def incompatibility(meta: dict) -> str | None:
     return None
 
 
-def write_frame_step_package(policy, folder: Path, precision: str = "auto", max_autotune: bool = True) -> dict:
-    """Compile the frame step of a merged, eval-mode CPU policy into folder/frame_step.pt2 for this CPU.
+def write_frame_step_package(policy, folder: Path, precision: str = "auto", max_autotune: bool = True,
+                             step: type = FrameStep) -> dict:
+    """Compile `step` (the frame step, or the monitor's SurpriseStep) of a merged, eval-mode CPU policy into
+    folder/frame_step.pt2 (surprise_step.pt2) for this CPU.
 
     The package is checked against the float32 policy on an example frame (the rule of deploy.TOLERANCE) and
-    not written if it is off. Returns the metadata written to folder/frame_step.json.
+    not written if it is off. Returns the metadata written to folder/frame_step.json (surprise_step.json).
     """
     precision = resolve_precision(precision)
-    module = deployable_module(policy, precision)
+    module = deployable_module(policy, precision, step)
     problem = cpp_compiler_problem()
     if problem is not None:
         raise ConfigError(f"--aoti needs a C++ compiler for inductor ({problem}): install g++ (or clang) and export "
                           "again, or deploy with ONNX Runtime (--onnx).")
-    example = FrameStep.example_inputs(policy.config, 1)
-    package = folder / AOTI_NAME
+    example = step.example_inputs(policy.config, 1)
+    package, meta_name = (folder / name for name in package_files(step))
     start = time.perf_counter()
     with torch.no_grad(), warnings.catch_warnings():
         warnings.filterwarnings("ignore", message="TypedStorage is deprecated")  # inductor-internal
@@ -95,7 +111,7 @@ def write_frame_step_package(policy, folder: Path, precision: str = "auto", max_
         raise ConfigError(f"--aoti: {problem}; the package is not written.{hint} Without --aoti, "
                           "deploy.compiled_frame_step falls back to eager PyTorch on such a CPU.")
     model, flags = cpu_identity()
-    S, N, D = policy.config.image_size, policy.config.history_size, policy.config.embed_dim
+    input_names = list(signature(step.forward).parameters)  # image, past_latents | history, action_blocks
     meta = {
         "precision": precision,
         "torch": torch.__version__,
@@ -103,10 +119,9 @@ def write_frame_step_package(policy, folder: Path, precision: str = "auto", max_
         "cpu_flags": sorted(flags),
         "max_autotune": max_autotune,
         "compile_s": round(compile_s, 1),
-        "inputs": {"image": [1, 3, S, S], "past_latents": [1, N - 1, D],
-                   "action_blocks": [1, N, policy.config.frameskip * policy.config.action_dim]},
+        "inputs": {name: list(x.shape) for name, x in zip(input_names[1:], example, strict=True)},  # batch 1
     }
-    (folder / AOTI_META).write_text(json.dumps(meta, indent=2) + "\n")
+    meta_name.write_text(json.dumps(meta, indent=2) + "\n")
     return meta
 
 
@@ -127,19 +142,20 @@ def _load_package(path: Path):
 class _BatchOne:
     """The loaded package, which takes exactly the shapes it was compiled for: a clear error for any other."""
 
-    def __init__(self, runner, shapes: dict[str, list[int]]):
-        self.runner, self.shapes = runner, shapes
+    def __init__(self, runner, shapes: dict[str, list[int]], name: str):
+        self.runner, self.shapes, self.name = runner, shapes, name
 
     def __call__(self, *inputs: Tensor) -> tuple[Tensor, Tensor]:
         for (name, shape), x in zip(self.shapes.items(), inputs, strict=True):
             if list(x.shape) != shape:
-                raise BatchError(f"{AOTI_NAME} takes {name} of shape {tuple(shape)} (one frame), got {tuple(x.shape)}; "
+                raise BatchError(f"{self.name} takes {name} of shape {tuple(shape)} (one frame), got {tuple(x.shape)}; "
                                  "call it once per frame, or use deploy.compiled_frame_step for batches.")
         return self.runner(*(x.float().contiguous() for x in inputs))
 
 
-def load_frame_step(folder: str | Path, policy=None) -> DeployedStep:
-    """The frame step from a `depth-wm export --aoti` folder, without compiling (backend "aoti").
+def load_frame_step(folder: str | Path, policy=None, step: type = FrameStep) -> DeployedStep:
+    """The frame step (or the monitor's `step=SurpriseStep`) from a `depth-wm export --aoti` (`--aoti-monitor`)
+    folder, without compiling (backend "aoti").
 
     `policy` is the folder's merged policy if already loaded (else it is loaded from `folder`); it is the eager
     fallback and the reference of the check: the package's output on an example frame must be within its
@@ -147,28 +163,30 @@ def load_frame_step(folder: str | Path, policy=None) -> DeployedStep:
     that fails the check, is not used: a warning says why and the step runs eagerly.
     """
     folder = Path(folder)
-    meta_file = folder / AOTI_META
-    if not meta_file.is_file() or not (folder / AOTI_NAME).is_file():
-        raise CheckpointError(f"{folder} has no {AOTI_NAME} (with {AOTI_META}): write it with "
-                              f"`depth-wm export CHECKPOINT {folder} --aoti --overwrite` on this machine.")
+    name, meta_name = package_files(step)
+    flag = PACKAGES[step][1]
+    meta_file = folder / meta_name
+    if not meta_file.is_file() or not (folder / name).is_file():
+        raise CheckpointError(f"{folder} has no {name} (with {meta_name}): write it with "
+                              f"`depth-wm export CHECKPOINT {folder} {flag} --overwrite` on this machine.")
     meta = json.loads(meta_file.read_text())
     if policy is None:
         from lerobot_depth_wm.modeling_depth_lewm import DepthLewmPolicy
 
         policy = DepthLewmPolicy.from_pretrained(folder).eval()
     precision = meta["precision"]
-    module = deployable_module(policy, precision)
+    module = deployable_module(policy, precision, step)
     eager = DeployedStep(module, module, precision)
     problem = incompatibility(meta)
     if problem is not None:
-        warnings.warn(f"load_frame_step: {folder / AOTI_NAME} cannot run here: {problem}. Running eagerly; export "
-                      f"again on this machine (`depth-wm export CHECKPOINT {folder} --aoti --overwrite`).", stacklevel=2)
+        warnings.warn(f"load_frame_step: {folder / name} cannot run here: {problem}. Running eagerly; export "
+                      f"again on this machine (`depth-wm export CHECKPOINT {folder} {flag} --overwrite`).", stacklevel=2)
         return eager
-    example = FrameStep.example_inputs(policy.config, 1)
-    step = _BatchOne(_load_package(folder / AOTI_NAME), meta["inputs"])
+    example = step.example_inputs(policy.config, 1)
+    runner = _BatchOne(_load_package(folder / name), meta["inputs"], name)
     with torch.inference_mode():
-        problem = check_against_fp32(policy, module, precision, step(*example), example)
+        problem = check_against_fp32(policy, module, precision, runner(*example), example)
     if problem is not None:
-        warnings.warn(f"load_frame_step: {folder / AOTI_NAME}: {problem}; running eagerly.", stacklevel=2)
+        warnings.warn(f"load_frame_step: {folder / name}: {problem}; running eagerly.", stacklevel=2)
         return eager
-    return DeployedStep(module, step, precision, "aoti")
+    return DeployedStep(module, runner, precision, "aoti")

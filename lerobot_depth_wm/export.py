@@ -38,12 +38,13 @@ def merge_policy(policy):
 
 
 def export_checkpoint(checkpoint_dir: Path, out_dir: Path, overwrite: bool = False, onnx: bool = False,
-                      aoti: bool = False, precision: str = "auto", max_autotune: bool = True) -> Path:
+                      aoti: bool = False, precision: str = "auto", max_autotune: bool = True,
+                      aoti_monitor: bool = False) -> Path:
     """Merge `checkpoint_dir` into `out_dir` (written atomically: nothing half-written on failure).
 
     `onnx` also writes the RGB-only frame step as `model.onnx` (lerobot_depth_wm/onnx_export.py); `aoti` writes
     it as an AOTInductor package for this CPU in `precision`, its GEMM kernels chosen by timing them if
-    `max_autotune` (lerobot_depth_wm/aoti_export.py)."""
+    `max_autotune` (lerobot_depth_wm/aoti_export.py); `aoti_monitor` packages the surprise monitor's step so."""
     checkpoint_dir = Path(checkpoint_dir)
     source = find_pretrained_dir(checkpoint_dir)
     out_dir = check_output_dir(out_dir, [checkpoint_dir, source], flag="OUT_DIR", overwrite=overwrite)
@@ -62,12 +63,17 @@ def export_checkpoint(checkpoint_dir: Path, out_dir: Path, overwrite: bool = Fal
             from lerobot_depth_wm.onnx_export import ONNX_NAME, export_onnx
 
             export_onnx(merged, staging / ONNX_NAME)
-        if aoti:
-            from lerobot_depth_wm.aoti_export import AOTI_NAME, write_frame_step_package
+        if aoti or aoti_monitor:
+            from lerobot_depth_wm.aoti_export import package_files, write_frame_step_package
+            from lerobot_depth_wm.monitor.online import SurpriseStep
+            from lerobot_depth_wm.onnx_export import FrameStep
 
-            print(f"Compiling the frame step into {AOTI_NAME} for this CPU (1-4 min on 2 cores)...", flush=True)
-            meta = write_frame_step_package(merged, staging, precision, max_autotune)
-            print(f"  {meta['precision']}, {meta['compile_s']:.0f} s to compile")
+            steps = [(FrameStep, "frame step", aoti), (SurpriseStep, "monitor's step", aoti_monitor)]
+            for step, what in (s[:2] for s in steps if s[2]):
+                print(f"Compiling the {what} into {package_files(step)[0]} for this CPU (1-4 min on 2 cores)...",
+                      flush=True)
+                meta = write_frame_step_package(merged, staging, precision, max_autotune, step)
+                print(f"  {meta['precision']}, {meta['compile_s']:.0f} s to compile")
         write_marker(staging, source)
         replace_dir(staging, out_dir)
     finally:
@@ -109,27 +115,35 @@ def configure_export_parser(parser: argparse.ArgumentParser) -> None:
         "1-4 min on 2 cores, needs a C++ compiler. Run it on the deployment machine",
     )
     parser.add_argument(
+        "--aoti-monitor",
+        action="store_true",
+        help="also write OUT_DIR/surprise_step.pt2: the surprise monitor's step (encode the new frame, predict it "
+        "from the history) compiled the same way, so `depth-wm monitor OUT_DIR ... --compile` starts in seconds "
+        "instead of compiling for 1-2.5 min",
+    )
+    parser.add_argument(
         "--precision",
         choices=("auto", "bf16", "fp32"),
         default=None,
-        help="precision of the --aoti package (default auto: bf16 on CPUs with AMX, fp32 elsewhere)",
+        help="precision of the --aoti / --aoti-monitor packages (default auto: bf16 on CPUs with AMX, fp32 elsewhere)",
     )
     parser.add_argument(
         "--no-autotune",
         action="store_true",
-        help="build the --aoti package without max_autotune (inductor's default kernels instead of the fastest it "
-        "times): 2-3x quicker to build; the step ran as fast in fp32 on an AVX2 CPU, up to ~20%% slower in bf16 on "
-        "an AMX one (benchmarks/RESULTS.md)",
+        help="build the packages without max_autotune (inductor's default kernels instead of the fastest it "
+        "times): 2-3x quicker to build; on an AVX2 CPU in fp32 the frame step ran as fast, the monitor's step "
+        "15-45%% slower; in bf16 on an AMX CPU the frame step was up to ~20%% slower (benchmarks/RESULTS.md)",
     )
 
 
 def run_export(args: argparse.Namespace) -> int:
-    if (args.precision is not None or args.no_autotune) and not args.aoti:
+    if (args.precision is not None or args.no_autotune) and not (args.aoti or args.aoti_monitor):
         from lerobot_depth_wm.errors import ConfigError
 
         flag = "--precision" if args.precision is not None else "--no-autotune"
-        raise ConfigError(f"{flag} applies to the --aoti package: add --aoti, or drop {flag}.")
+        raise ConfigError(f"{flag} applies to the --aoti / --aoti-monitor packages: add one, or drop {flag}.")
     out = export_checkpoint(args.checkpoint_dir, args.out_dir, overwrite=args.overwrite, onnx=args.onnx,
-                            aoti=args.aoti, precision=args.precision or "auto", max_autotune=not args.no_autotune)
+                            aoti=args.aoti, precision=args.precision or "auto", max_autotune=not args.no_autotune,
+                            aoti_monitor=args.aoti_monitor)
     print(f"Exported merged policy to {out}")
     return 0

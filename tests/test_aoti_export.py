@@ -100,8 +100,10 @@ def test_export_flags_and_a_folder_without_a_package_are_explained(tiny_rgbd, po
     kit = policy_kit(tiny_rgbd)
     kit.save_trained_like(tmp_path / "ckpt")
     assert depth_wm(["export", str(tmp_path / "ckpt"), str(tmp_path / "out"), "--precision", "fp32"]) == 1
-    assert "--precision applies to the --aoti package" in capsys.readouterr().err
+    assert "--precision applies to the --aoti / --aoti-monitor packages" in capsys.readouterr().err
     assert not (tmp_path / "out").exists()
     assert depth_wm(["export", str(tmp_path / "ckpt"), str(tmp_path / "out")]) == 0
     with pytest.raises(aoti_export.CheckpointError, match="no frame_step.pt2.*--aoti --overwrite"):
         aoti_export.load_frame_step(tmp_path / "out")
+    with pytest.raises(aoti_export.CheckpointError, match="no surprise_step.pt2.*--aoti-monitor --overwrite"):
+        aoti_export.load_frame_step(tmp_path / "out", step=aoti_export.SurpriseStep)

@@ -218,3 +218,41 @@ def test_the_compiled_monitor_matches_the_eager_one_and_compiles_once(tiny_rgb, 
     assert all(g == pytest.approx(e, rel=1e-4, abs=1e-7) for g, e in zip(got, expected) if e is not None)
     # camera frames (permuted H, W, 3 arrays), placeholders and full histories all ran the one compiled graph
     assert len(compiles) == 1
+
+
+@pytest.mark.slow  # one AOTInductor compile of the tiny monitor step, ~20 s on 2 cores
+@pytest.mark.skipif(__import__("lerobot_depth_wm.deploy").deploy.cpp_compiler_problem() is not None,
+                    reason="inductor needs a C++ compiler")
+def test_an_exported_monitor_package_loads_without_compiling_and_gives_the_eager_surprise(
+    tiny_rgbd, tiny_rgb, policy_kit, tmp_path, monkeypatch
+):
+    from torch._inductor import cpp_builder
+
+    from lerobot_depth_wm import deploy
+    from lerobot_depth_wm.eval.data import load_policy, parse_source
+
+    policy_kit(tiny_rgbd).save_trained_like(tmp_path / "ckpt")
+    out = tmp_path / "out"
+    assert main(["export", str(tmp_path / "ckpt"), str(out), "--aoti-monitor", "--no-autotune", "--precision", "fp32"]) == 0
+    assert (out / "surprise_step.pt2").is_file() and not (out / "frame_step.pt2").exists()
+    meta = json.loads((out / "surprise_step.json").read_text())
+    assert list(meta["inputs"]) == ["image", "history", "action_blocks"] and meta["inputs"]["history"][1] == 3
+    model = load_policy(parse_source(f"m={out}"), "cpu")
+
+    def no_compiling(*args, **kwargs):
+        raise AssertionError("the monitor compiled C++")
+
+    with monkeypatch.context() as m:
+        m.setattr(cpp_builder.CppBuilder, "build", no_compiling)
+        fast = SurpriseMonitor(model, compile=True, precision="fp32")
+    assert fast.compiled_step.backend == "aoti"
+    items = list(open_stream("dataset", str(tiny_rgb.root)).frames)
+    expected, got = _surprises(SurpriseMonitor(model), items), _surprises(fast, items)
+    assert [s is None for s in got] == [s is None for s in expected]
+    assert all(g == pytest.approx(e, rel=1e-4, abs=1e-7) for g, e in zip(got, expected) if e is not None)
+
+    # A package of another precision is not used: the monitor says so and compiles (here: no compiler, so eager)
+    monkeypatch.setattr(deploy, "cpp_compiler_problem", lambda: "InvalidCxxCompiler: none found")
+    with pytest.warns(UserWarning, match=r"not using .*surprise_step.pt2: it is fp32, precision='bf16' asks for bf16"):
+        other = SurpriseMonitor(model, compile=True, precision="bf16")
+    assert other.compiled_step.backend == "eager" and other.compiled_step.precision == "bf16"

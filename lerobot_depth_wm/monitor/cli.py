@@ -114,7 +114,9 @@ def monitor_source(
     monitor = SurpriseMonitor(policy, device, compile=compile, precision=precision, max_autotune=max_autotune)
     if monitor.compiled_step is not None:
         step = monitor.compiled_step
-        log(f"Monitor step: {step.backend}, {step.precision}" + (f", compiled in {step.compile_s:.0f} s" if step.compiled else ""))
+        how = {"inductor": f"compiled in {step.compile_s:.0f} s", "aoti": "the folder's AOTInductor package (surprise_step.pt2)",
+               "eager": "not compiled"}[step.backend]
+        log(f"Monitor step: {step.backend}, {step.precision}, {how}")
     calibration: dict = {"percentile": percentile, "scale": scale}
     if reference is not None:
         ref = monitor_stream(monitor, open_stream("dataset", reference, episodes=reference_episodes), "reference")
@@ -189,9 +191,10 @@ def configure_monitor_parser(parser: argparse.ArgumentParser) -> None:
         parser.add_argument(f"--{role}-topic", default=None, help=f"bag: the {role.replace('-', ' ')} topic.")
     parser.add_argument("--device", default=None, help="torch device (default: cuda when available).")
     parser.add_argument("--compile", action="store_true",
-                        help="CPU: run each model step as one graph compiled by torch.compile. On a 2-core AVX2 CPU it "
-                             "started in 1-2.5 min and then ran 1.4x (224 px) to 2.2x (64 px) faster per frame; worth it for "
-                             "long or live streams (README, Monitoring).")
+                        help="CPU: run each model step as one compiled graph: the policy folder's surprise_step.pt2 if "
+                             "`depth-wm export ... --aoti-monitor` wrote one for this CPU (loads in ~3 s), else compiled by "
+                             "torch.compile now (1-2.5 min on 2 cores). On a 2-core AVX2 CPU the step then ran 1.4x (224 px) "
+                             "to 2.2x (64 px) faster (README, Monitoring).")
     parser.add_argument("--precision", choices=["auto", "bf16", "fp32"], default=None,
                         help="with --compile: the step's precision (default auto: bf16 on CPUs with AMX, fp32 elsewhere).")
     parser.add_argument("--no-autotune", action="store_true",

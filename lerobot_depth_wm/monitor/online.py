@@ -15,11 +15,15 @@ N * frameskip actions.
 the history), compiled by torch.compile with frozen weights as the deployed frame step is (deploy.py; bf16
 where the CPU has AMX under precision "auto", checked against the float32 model at start-up, eager with a
 warning where no C++ compiler exists). Compiling takes 1-2.5 minutes for the paper's 224-px model on 2 cores,
-once per process; the step is then 1.4x faster there (benchmarks/RESULTS.md, "Online surprise monitor").
+once per process; the step is then 1.4x faster there (benchmarks/RESULTS.md, "Online surprise monitor"). A
+policy folder exported with `depth-wm export ... --aoti-monitor` holds that step compiled ahead of time for its
+CPU (`surprise_step.pt2`, aoti_export.py): it is loaded in seconds instead.
 """
 
 from __future__ import annotations
 
+import json
+import warnings
 from collections import deque
 from pathlib import Path
 
@@ -53,6 +57,27 @@ class SurpriseStep(nn.Module):
         return torch.rand(batch_size, 3, S, S), torch.randn(batch_size, N, D), torch.randn(batch_size, N, fA)
 
 
+def compiled_monitor_step(model, precision: str = "auto", max_autotune: bool = True):
+    """The compiled SurpriseStep of an `EvalModel` on the CPU: its folder's AOTInductor package
+    (surprise_step.pt2 from `export --aoti-monitor`) if one is there, built for this CPU and torch in the
+    precision asked; otherwise compiled in this process. A deploy.DeployedStep."""
+    from lerobot_depth_wm.aoti_export import incompatibility, load_frame_step, package_files
+    from lerobot_depth_wm.deploy import compiled_frame_step, resolve_precision
+
+    policy, folder = model.policy.eval(), Path(model.path)
+    name, meta_name = package_files(SurpriseStep)
+    if (folder / name).is_file() and (folder / meta_name).is_file():
+        meta, wanted = json.loads((folder / meta_name).read_text()), resolve_precision(precision)
+        problem = incompatibility(meta) or (
+            None if meta["precision"] == wanted else f"it is {meta['precision']}, precision={precision!r} asks for {wanted}")
+        if problem is None:
+            return load_frame_step(folder, policy, SurpriseStep)
+        warnings.warn(f"SurpriseMonitor: not using {folder / name}: {problem}. Compiling the step in this process "
+                      "instead; `depth-wm export CHECKPOINT OUT --aoti-monitor` on this machine avoids that.",
+                      stacklevel=3)
+    return compiled_frame_step(policy, precision, max_autotune=max_autotune, step=SurpriseStep)
+
+
 class SurpriseMonitor:
     """Online surprise of a depth_lewm world model.
 
@@ -84,10 +109,7 @@ class SurpriseMonitor:
         self.image_size = policy.image_size[0]
         self.compiled_step = None  # deploy.DeployedStep of SurpriseStep when compile=True
         if compile:
-            from lerobot_depth_wm.deploy import compiled_frame_step
-
-            self.compiled_step = compiled_frame_step(policy.policy.eval(), precision, max_autotune=max_autotune,
-                                                     step=SurpriseStep)
+            self.compiled_step = compiled_monitor_step(policy, precision, max_autotune)
         self.reset()
 
     def reset(self) -> None:
