@@ -1,13 +1,15 @@
 """Monitor speed: real-time factor of `depth-wm monitor` (stream seconds per wall second) at 64 and 224 px.
 
-    python benchmarks/bench_monitor.py [--frames 100] [--sizes 64,224] [--device cpu] [--modes eager,compiled]
+    python benchmarks/bench_monitor.py [--frames 100] [--sizes 64,224] [--device cpu] [--modes eager,compiled,package]
 
 For each size, renders one synthetic `field` robolog episode (10 Hz) at that size and runs the full monitor
 (robolog reader, resampling, odometry actions, encode + predict per frame, outputs) with a randomly
 initialised policy of the matching shipped configuration: configs/depth_lewm_cpu.json at 64 px,
 configs/depth_lewm_paper.json at 224 px (speed does not depend on the weights). Prints the real-time factor
-(> 1: faster than the robot produces frames) and the milliseconds per frame, for the eager monitor and for
-`--compile` (one compiled graph per model step, CPU; its one-off compile time is printed, not counted).
+(> 1: faster than the robot produces frames) and the milliseconds per frame, for the eager monitor, for
+`--compile` (one graph per model step compiled in the process, CPU; its one-off compile time is printed, not
+counted) and for `--compile` on a folder holding `export --aoti-monitor`'s package (built first, its build time
+and the monitor's start-up printed).
 """
 
 from __future__ import annotations
@@ -16,7 +18,9 @@ import argparse
 import json
 import os
 import platform
+import shutil
 import tempfile
+import time
 from pathlib import Path
 
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
@@ -54,11 +58,13 @@ def main() -> None:
     p.add_argument("--frames", type=int, default=100)
     p.add_argument("--sizes", default="64,224")
     p.add_argument("--device", default="cpu")
-    p.add_argument("--modes", default="eager,compiled", help="eager and/or compiled (--compile, CPU only)")
+    p.add_argument("--modes", default="eager,compiled,package",
+                   help="any of eager, compiled (--compile) and package (--compile with an --aoti-monitor package); "
+                        "the last two are CPU only")
     args = p.parse_args()
     modes = [m for m in args.modes.split(",") if m]
-    if not set(modes) <= {"eager", "compiled"}:
-        p.error(f"--modes {args.modes}: pick from eager,compiled")
+    if not set(modes) <= {"eager", "compiled", "package"}:
+        p.error(f"--modes {args.modes}: pick from eager,compiled,package")
     from dataset_conversion.sources import synthetic
     from lerobot_depth_wm.monitor.cli import monitor_source
 
@@ -68,13 +74,26 @@ def main() -> None:
             logs = synthetic.render("field", Path(tmp) / f"logs{size}", 1, args.frames, size, seed=0)
             policy = random_policy(size, Path(tmp) / f"policy{size}", args.device)
             for mode in modes:
+                folder, note = policy, ""
+                if mode == "package":  # what `depth-wm export POLICY OUT --aoti-monitor` adds to the folder
+                    from lerobot_depth_wm import DepthLewmPolicy
+                    from lerobot_depth_wm.aoti_export import write_frame_step_package
+                    from lerobot_depth_wm.monitor.online import SurpriseStep
+
+                    folder = Path(tmp) / f"package{size}"
+                    shutil.copytree(policy, folder)
+                    meta = write_frame_step_package(DepthLewmPolicy.from_pretrained(folder).eval(), folder, step=SurpriseStep)
+                    note = f"; package built in {meta['compile_s']:.0f} s"
                 said: list[str] = []
-                s = monitor_source(str(policy), str(logs), Path(tmp) / f"out{size}{mode}", calibrate_seconds=2.0,
-                                   device=args.device, compile=mode == "compiled", log=lambda *a: said.extend(a))
+                start = time.perf_counter()
+                s = monitor_source(str(folder), str(logs), Path(tmp) / f"out{size}{mode}", calibrate_seconds=2.0,
+                                   device=args.device, compile=mode != "eager", log=lambda *a: said.extend(a))
+                overhead = time.perf_counter() - start - s["wall_seconds"]  # loading (+ compiling), outputs
                 step = [line for line in said if line.startswith("Monitor step")]
                 print(f"{size:>4} px, {mode:>8}: real-time factor {s['real_time_factor']:.1f} "
                       f"({s['stream_seconds']:.1f} s of 10 Hz stream in {s['wall_seconds']:.1f} s, "
-                      f"{1000 * s['wall_seconds'] / s['n_frames']:.1f} ms/frame){'; ' + step[0] if step else ''}")
+                      f"{1000 * s['wall_seconds'] / s['n_frames']:.1f} ms/frame); {overhead:.1f} s besides the stream"
+                      f"{'; ' + step[0] if step else ''}{note}")
 
 
 if __name__ == "__main__":
