@@ -27,29 +27,35 @@ PAPER_DEFAULTS = {
 }
 
 
-def _fresh_python(code: str) -> str:
+def _fresh_pythons(*codes: str) -> list[str]:
+    """The stdout of each snippet, each run in its own new interpreter (all at once: each spends ~10 s importing)."""
     import subprocess
     import sys
 
-    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300, cwd=REPO)
-    assert proc.returncode == 0, proc.stderr[-3000:]
-    return proc.stdout.strip()
+    procs = [subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                              cwd=REPO) for code in codes]
+    outputs = []
+    for proc in procs:
+        out, err = proc.communicate(timeout=300)
+        assert proc.returncode == 0, err[-3000:]
+        outputs.append(out.strip())
+    return outputs
 
 
 def test_cli_help_imports_neither_lerobot_nor_torch_and_each_entry_point_registers_the_policy():
     # `depth-wm --help` must answer at once: the package import and the dispatcher stay light.
-    out = _fresh_python(
+    probe = "from lerobot.configs.policies import PreTrainedConfig; print('depth_lewm' in PreTrainedConfig.get_known_choices())"
+    outputs = _fresh_pythons(
         "import sys, contextlib, io\n"
         "from lerobot_depth_wm.cli import main\n"
         "with contextlib.redirect_stdout(io.StringIO()), contextlib.suppress(SystemExit):\n"
         "    main(['--help'])\n"
-        "print(sorted({m.split('.')[0] for m in sys.modules} & {'lerobot', 'torch'}))"
+        "print(sorted({m.split('.')[0] for m in sys.modules} & {'lerobot', 'torch'}))",
+        "import lerobot_policy_depth_wm\n" + probe,  # LeRobot's plugin scan
+        "from lerobot_depth_wm import DepthLewmPolicy\n" + probe,
+        "import lerobot_depth_wm\nlerobot_depth_wm.register()\n" + probe,
     )
-    assert out == "[]"
-    probe = "from lerobot.configs.policies import PreTrainedConfig; print('depth_lewm' in PreTrainedConfig.get_known_choices())"
-    assert _fresh_python("import lerobot_policy_depth_wm\n" + probe) == "True"  # LeRobot's plugin scan
-    assert _fresh_python("from lerobot_depth_wm import DepthLewmPolicy\n" + probe) == "True"
-    assert _fresh_python("import lerobot_depth_wm\nlerobot_depth_wm.register()\n" + probe) == "True"
+    assert outputs == ["[]", "True", "True", "True"]
 
 
 def test_registered_and_paper_defaults():
