@@ -102,8 +102,9 @@ def write_frame_step_package(policy, folder: Path, precision: str = "auto", max_
                    "max_autotune_report_choices_stats": False}  # no tables on stderr
         torch._inductor.aoti_compile_and_package(program, package_path=str(package), inductor_configs=options)
     compile_s = time.perf_counter() - start
+    runner = _load_package(package)
     with torch.inference_mode():
-        outputs = _load_package(package)(*example)
+        outputs = runner(*example)
     problem = check_against_fp32(policy, module, precision, outputs, example)
     if problem is not None:
         package.unlink()
@@ -119,10 +120,30 @@ def write_frame_step_package(policy, folder: Path, precision: str = "auto", max_
         "cpu_flags": sorted(flags),
         "max_autotune": max_autotune,
         "compile_s": round(compile_s, 1),
+        "step_ms_at_build": step_ms({"package": runner, "eager": module}, example),
         "inputs": {name: list(x.shape) for name, x in zip(input_names[1:], example, strict=True)},  # batch 1
     }
     meta_name.write_text(json.dumps(meta, indent=2) + "\n")
     return meta
+
+
+def step_ms(steps: dict, example: tuple[Tensor, ...], rounds: int = 3, calls: int = 5) -> dict[str, float]:
+    """Milliseconds per call of each step on `example`: best of `rounds` interleaved rounds of `calls` calls.
+
+    Recorded at build time because autotuning chooses kernels by timing them, so two builds on a busy machine
+    can differ in speed (benchmarks/RESULTS.md, "The online surprise monitor"); a package no faster than the
+    eager step is worth building again on a quiet machine. One measurement, on the machine as it was then."""
+    best = dict.fromkeys(steps, float("inf"))
+    with torch.inference_mode():
+        for fn in steps.values():
+            fn(*example)  # warm-up
+        for _ in range(rounds):
+            for name, fn in steps.items():
+                start = time.perf_counter()
+                for _ in range(calls):
+                    fn(*example)
+                best[name] = min(best[name], (time.perf_counter() - start) / calls * 1e3)
+    return {name: round(ms, 2) for name, ms in best.items()}
 
 
 def _load_package(path: Path):

@@ -73,7 +73,12 @@ def export_checkpoint(checkpoint_dir: Path, out_dir: Path, overwrite: bool = Fal
                 print(f"Compiling the {what} into {package_files(step)[0]} for this CPU (1-4 min on 2 cores)...",
                       flush=True)
                 meta = write_frame_step_package(merged, staging, precision, max_autotune, step)
-                print(f"  {meta['precision']}, {meta['compile_s']:.0f} s to compile")
+                ms = meta["step_ms_at_build"]
+                print(f"  {meta['precision']}, {meta['compile_s']:.0f} s to compile; {ms['package']:.1f} ms per step "
+                      f"against {ms['eager']:.1f} ms eager, timed just now")
+                if ms["package"] >= ms["eager"]:
+                    print("  The package ran no faster than the eager step: its kernels were chosen by timing them, "
+                          "which a busy machine can mislead; export again when the machine is quiet.")
         write_marker(staging, source)
         replace_dir(staging, out_dir)
     finally:

@@ -24,8 +24,11 @@ def test_aoti_package_loads_without_compiling_matches_the_policy_and_is_refused_
     kit.save_trained_like(tmp_path / "ckpt")
     out = tmp_path / "out"
     assert depth_wm(["export", str(tmp_path / "ckpt"), str(out), "--aoti", "--no-autotune"]) == 0
-    assert "s to compile" in capsys.readouterr().out
+    printed = capsys.readouterr().out
     meta = json.loads((out / aoti_export.AOTI_META).read_text())
+    ms = meta["step_ms_at_build"]  # both steps timed at build (no speed is asserted: that is the benchmarks' job)
+    assert set(ms) == {"package", "eager"} and all(v > 0 for v in ms.values())
+    assert f"s to compile; {ms['package']:.1f} ms per step against {ms['eager']:.1f} ms eager" in printed
     assert meta["torch"] == torch.__version__ and meta["precision"] == deploy.resolve_precision("auto")
     assert meta["max_autotune"] is False
     merged = DepthLewmPolicy.from_pretrained(out).eval()
