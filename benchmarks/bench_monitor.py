@@ -18,7 +18,6 @@ import argparse
 import json
 import os
 import platform
-import shutil
 import tempfile
 import time
 from pathlib import Path
@@ -75,14 +74,13 @@ def main() -> None:
             policy = random_policy(size, Path(tmp) / f"policy{size}", args.device)
             for mode in modes:
                 folder, note = policy, ""
-                if mode == "package":  # what `depth-wm export POLICY OUT --aoti-monitor` adds to the folder
-                    from lerobot_depth_wm import DepthLewmPolicy
-                    from lerobot_depth_wm.aoti_export import write_frame_step_package
+                if mode == "package":  # `depth-wm export POLICY OUT --aoti-monitor`
+                    from lerobot_depth_wm.aoti_export import package_files
+                    from lerobot_depth_wm.export import export_checkpoint
                     from lerobot_depth_wm.monitor.online import SurpriseStep
 
-                    folder = Path(tmp) / f"package{size}"
-                    shutil.copytree(policy, folder)
-                    meta = write_frame_step_package(DepthLewmPolicy.from_pretrained(folder).eval(), folder, step=SurpriseStep)
+                    folder = export_checkpoint(policy, Path(tmp) / f"package{size}", aoti_monitor=True)
+                    meta = json.loads((folder / package_files(SurpriseStep)[1]).read_text())
                     note = f"; package built in {meta['compile_s']:.0f} s"
                 said: list[str] = []
                 start = time.perf_counter()

@@ -68,8 +68,9 @@ def export_checkpoint(checkpoint_dir: Path, out_dir: Path, overwrite: bool = Fal
             from lerobot_depth_wm.monitor.online import SurpriseStep
             from lerobot_depth_wm.onnx_export import FrameStep
 
-            steps = [(FrameStep, "frame step", aoti), (SurpriseStep, "monitor's step", aoti_monitor)]
-            for step, what in (s[:2] for s in steps if s[2]):
+            for step, what, wanted in ((FrameStep, "frame step", aoti), (SurpriseStep, "monitor's step", aoti_monitor)):
+                if not wanted:
+                    continue
                 print(f"Compiling the {what} into {package_files(step)[0]} for this CPU (1-4 min on 2 cores)...",
                       flush=True)
                 meta = write_frame_step_package(merged, staging, precision, max_autotune, step)

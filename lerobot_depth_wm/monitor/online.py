@@ -110,6 +110,8 @@ class SurpriseMonitor:
         self.compiled_step = None  # deploy.DeployedStep of SurpriseStep when compile=True
         if compile:
             self.compiled_step = compiled_monitor_step(policy, precision, max_autotune)
+            # zero history and action blocks, for the steps before the history is full (made once)
+            self._placeholders = tuple(t.zero_() for t in SurpriseStep.example_inputs(policy.policy.config, 1)[1:])
         self.reset()
 
     def reset(self) -> None:
@@ -152,12 +154,9 @@ class SurpriseMonitor:
 
         Runs outside inference mode (the step enters it): inputs made inside it are inference tensors, which
         fail the compiled graph's guards and would compile it a second time at the first frame."""
-        step = self.compiled_step
-        policy = self.model.policy
         if history is None:  # one graph for every step: the prediction is discarded
-            _, history, blocks = SurpriseStep.example_inputs(policy.config, 1)
-            history, blocks = history.zero_(), blocks.zero_()
+            history, blocks = self._placeholders
         else:
-            blocks = policy.action_blocks(actions)  # (1, N, f A)
-        z, predicted = step(image.float() / 255.0, history, blocks)
+            blocks = self.model.policy.action_blocks(actions)  # (1, N, f A)
+        z, predicted = self.compiled_step(image.float() / 255.0, history, blocks)
         return z[0], predicted[0]
