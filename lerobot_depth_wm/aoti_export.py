@@ -186,28 +186,45 @@ def load_frame_step(folder: str | Path, policy=None, step: type = FrameStep) -> 
     folder = Path(folder)
     name, meta_name = package_files(step)
     flag = PACKAGES[step][1]
-    meta_file = folder / meta_name
-    if not meta_file.is_file() or not (folder / name).is_file():
+    if not (folder / meta_name).is_file() or not (folder / name).is_file():
         raise CheckpointError(f"{folder} has no {name} (with {meta_name}): write it with "
                               f"`depth-wm export CHECKPOINT {folder} {flag} --overwrite` on this machine.")
-    meta = json.loads(meta_file.read_text())
     if policy is None:
         from lerobot_depth_wm.modeling_depth_lewm import DepthLewmPolicy
 
         policy = DepthLewmPolicy.from_pretrained(folder).eval()
-    precision = meta["precision"]
+    loaded, problem = try_package(folder, policy, step)
+    if loaded is not None:
+        return loaded
+    warnings.warn(f"load_frame_step: not using {folder / name}: {problem}. Running eagerly; export again on this "
+                  f"machine (`depth-wm export CHECKPOINT {folder} {flag} --overwrite`).", stacklevel=2)
+    precision = json.loads((folder / meta_name).read_text())["precision"]
     module = deployable_module(policy, precision, step)
-    eager = DeployedStep(module, module, precision)
-    problem = incompatibility(meta)
+    return DeployedStep(module, module, precision)
+
+
+def try_package(folder: Path, policy, step: type = FrameStep, precision: str | None = None,
+                ) -> tuple[DeployedStep | None, str | None]:
+    """(the folder's package of `step` as a DeployedStep, None), or (None, why it cannot be used here).
+
+    Not usable: no package, one built with another torch or for a CPU with flags this one lacks, one of another
+    precision than `precision` asks for (None: any), or one whose output on an example frame is off the float32
+    policy's by more than its precision's tolerance. The caller picks the fallback (load_frame_step runs
+    eagerly, the monitor compiles)."""
+    name, meta_name = package_files(step)
+    if not (folder / meta_name).is_file() or not (folder / name).is_file():
+        return None, f"there is no {name} with {meta_name}"
+    meta = json.loads((folder / meta_name).read_text())
+    wanted = meta["precision"] if precision is None else resolve_precision(precision)
+    problem = incompatibility(meta) or (
+        None if meta["precision"] == wanted else f"it is {meta['precision']}, precision={precision!r} asks for {wanted}")
     if problem is not None:
-        warnings.warn(f"load_frame_step: {folder / name} cannot run here: {problem}. Running eagerly; export "
-                      f"again on this machine (`depth-wm export CHECKPOINT {folder} {flag} --overwrite`).", stacklevel=2)
-        return eager
+        return None, problem
+    module = deployable_module(policy, wanted, step)
     example = step.example_inputs(policy.config, 1)
     runner = _BatchOne(_load_package(folder / name), meta["inputs"], name)
     with torch.inference_mode():
-        problem = check_against_fp32(policy, module, precision, runner(*example), example)
+        problem = check_against_fp32(policy, module, wanted, runner(*example), example)
     if problem is not None:
-        warnings.warn(f"load_frame_step: {folder / name}: {problem}; running eagerly.", stacklevel=2)
-        return eager
-    return DeployedStep(module, runner, precision, "aoti")
+        return None, problem
+    return DeployedStep(module, runner, wanted, "aoti"), None

@@ -69,7 +69,7 @@ def test_aoti_package_loads_without_compiling_matches_the_policy_and_is_refused_
         (out / aoti_export.AOTI_META).write_text(json.dumps(meta | change))
         with monkeypatch.context() as m:
             m.setattr(torch._inductor, "aoti_load_package", no_compiling)
-            with pytest.warns(UserWarning, match=f"cannot run here: .*{reason}.*export again"):
+            with pytest.warns(UserWarning, match=f"not using .*frame_step.pt2: .*{reason}.*Running eagerly; export again"):
                 fallback = aoti_export.load_frame_step(out, policy=merged)
         assert fallback.backend == "eager"
         assert deploy.max_abs_diff(fallback(*inputs), reference) <= deploy.TOLERANCE[fallback.precision]

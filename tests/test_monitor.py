@@ -256,3 +256,17 @@ def test_an_exported_monitor_package_loads_without_compiling_and_gives_the_eager
     with pytest.warns(UserWarning, match=r"not using .*surprise_step.pt2: it is fp32, precision='bf16' asks for bf16"):
         other = SurpriseMonitor(model, compile=True, precision="bf16")
     assert other.compiled_step.backend == "eager" and other.compiled_step.precision == "bf16"
+
+    # So is one whose output is off the float32 policy: the monitor compiles instead of running it or going eager
+    from lerobot_depth_wm import aoti_export
+
+    def off_by(path):
+        def run(*args):
+            latent, prediction = aoti_export.deployable_module(model.policy, "fp32", aoti_export.SurpriseStep)(*args)
+            return latent, prediction + 0.05
+        return run
+
+    monkeypatch.setattr(aoti_export, "_load_package", off_by)
+    with pytest.warns(UserWarning, match=r"SurpriseMonitor: not using .*surprise_step.pt2: .*differs from the float32 "
+                                         r"policy by 0.05.*Compiling the step in this process"):
+        SurpriseMonitor(model, compile=True, precision="fp32")

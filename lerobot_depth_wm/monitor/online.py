@@ -22,7 +22,6 @@ CPU (`surprise_step.pt2`, aoti_export.py): it is loaded in seconds instead.
 
 from __future__ import annotations
 
-import json
 import warnings
 from collections import deque
 from pathlib import Path
@@ -61,17 +60,15 @@ def compiled_monitor_step(model, precision: str = "auto", max_autotune: bool = T
     """The compiled SurpriseStep of an `EvalModel` on the CPU: its folder's AOTInductor package
     (surprise_step.pt2 from `export --aoti-monitor`) if one is there, built for this CPU and torch in the
     precision asked; otherwise compiled in this process. A deploy.DeployedStep."""
-    from lerobot_depth_wm.aoti_export import incompatibility, load_frame_step, package_files
-    from lerobot_depth_wm.deploy import compiled_frame_step, resolve_precision
+    from lerobot_depth_wm.aoti_export import package_files, try_package
+    from lerobot_depth_wm.deploy import compiled_frame_step
 
     policy, folder = model.policy.eval(), Path(model.path)
     name, meta_name = package_files(SurpriseStep)
     if (folder / name).is_file() and (folder / meta_name).is_file():
-        meta, wanted = json.loads((folder / meta_name).read_text()), resolve_precision(precision)
-        problem = incompatibility(meta) or (
-            None if meta["precision"] == wanted else f"it is {meta['precision']}, precision={precision!r} asks for {wanted}")
-        if problem is None:
-            return load_frame_step(folder, policy, SurpriseStep)
+        loaded, problem = try_package(folder, policy, SurpriseStep, precision)
+        if loaded is not None:
+            return loaded
         warnings.warn(f"SurpriseMonitor: not using {folder / name}: {problem}. Compiling the step in this process "
                       "instead; `depth-wm export CHECKPOINT OUT --aoti-monitor` on this machine avoids that.",
                       stacklevel=3)
