@@ -59,7 +59,8 @@ class SurpriseStep(nn.Module):
 def compiled_monitor_step(model, precision: str = "auto", max_autotune: bool = True):
     """The compiled SurpriseStep of an `EvalModel` on the CPU: its folder's AOTInductor package
     (surprise_step.pt2 from `export --aoti-monitor`) if one is there, built for this CPU and torch in the
-    precision asked; otherwise compiled in this process. A deploy.DeployedStep."""
+    precision asked and within its tolerance of the float32 policy (aoti_export.try_package); otherwise
+    compiled in this process, with a warning saying why the package was not used. A deploy.DeployedStep."""
     from lerobot_depth_wm.aoti_export import package_files, try_package
     from lerobot_depth_wm.deploy import compiled_frame_step
 
