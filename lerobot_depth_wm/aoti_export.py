@@ -62,6 +62,11 @@ def package_files(step: type = FrameStep) -> tuple[str, str]:
 AOTI_NAME, AOTI_META = package_files(FrameStep)
 
 
+def has_package(folder: Path, step: type = FrameStep) -> bool:
+    """Whether `folder` holds the package of `step` and its metadata."""
+    return all((folder / name).is_file() for name in package_files(step))
+
+
 def incompatibility(meta: dict) -> str | None:
     """Why the package described by `meta` must not run here, or None."""
     model, flags = cpu_identity()
@@ -186,7 +191,7 @@ def load_frame_step(folder: str | Path, policy=None, step: type = FrameStep) -> 
     folder = Path(folder)
     name, meta_name = package_files(step)
     flag = PACKAGES[step][1]
-    if not (folder / meta_name).is_file() or not (folder / name).is_file():
+    if not has_package(folder, step):
         raise CheckpointError(f"{folder} has no {name} (with {meta_name}): write it with "
                               f"`depth-wm export CHECKPOINT {folder} {flag} --overwrite` on this machine.")
     if policy is None:
@@ -205,15 +210,14 @@ def load_frame_step(folder: str | Path, policy=None, step: type = FrameStep) -> 
 
 def try_package(folder: Path, policy, step: type = FrameStep, precision: str | None = None,
                 ) -> tuple[DeployedStep | None, str | None]:
-    """(the folder's package of `step` as a DeployedStep, None), or (None, why it cannot be used here).
+    """(the folder's package of `step` as a DeployedStep, None), or (None, why it cannot be used here); the
+    folder holds that package (`has_package`).
 
-    Not usable: no package, one built with another torch or for a CPU with flags this one lacks, one of another
+    Not usable: one built with another torch or for a CPU with flags this one lacks, one of another
     precision than `precision` asks for (None: any), or one whose output on an example frame is off the float32
     policy's by more than its precision's tolerance. The caller picks the fallback (load_frame_step runs
     eagerly, the monitor compiles)."""
     name, meta_name = package_files(step)
-    if not (folder / meta_name).is_file() or not (folder / name).is_file():
-        return None, f"there is no {name} with {meta_name}"
     meta = json.loads((folder / meta_name).read_text())
     wanted = meta["precision"] if precision is None else resolve_precision(precision)
     problem = incompatibility(meta) or (

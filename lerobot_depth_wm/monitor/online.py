@@ -61,16 +61,15 @@ def compiled_monitor_step(model, precision: str = "auto", max_autotune: bool = T
     (surprise_step.pt2 from `export --aoti-monitor`) if one is there, built for this CPU and torch in the
     precision asked and within its tolerance of the float32 policy (aoti_export.try_package); otherwise
     compiled in this process, with a warning saying why the package was not used. A deploy.DeployedStep."""
-    from lerobot_depth_wm.aoti_export import package_files, try_package
+    from lerobot_depth_wm.aoti_export import has_package, package_files, try_package
     from lerobot_depth_wm.deploy import compiled_frame_step
 
     policy, folder = model.policy.eval(), Path(model.path)
-    name, meta_name = package_files(SurpriseStep)
-    if (folder / name).is_file() and (folder / meta_name).is_file():
+    if has_package(folder, SurpriseStep):
         loaded, problem = try_package(folder, policy, SurpriseStep, precision)
         if loaded is not None:
             return loaded
-        warnings.warn(f"SurpriseMonitor: not using {folder / name}: {problem}. Compiling the step in this process "
+        warnings.warn(f"SurpriseMonitor: not using {folder / package_files(SurpriseStep)[0]}: {problem}. Compiling the step in this process "
                       "instead; `depth-wm export CHECKPOINT OUT --aoti-monitor` on this machine avoids that.",
                       stacklevel=3)
     return compiled_frame_step(policy, precision, max_autotune=max_autotune, step=SurpriseStep)
