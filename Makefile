@@ -4,7 +4,7 @@
 setup:
 	@bash scripts/setup.sh
 
-demo: setup          ## the whole system on built-in data -> outputs/demo/report.md (8-17 min on 2 CPU cores)
+demo: setup          ## the whole system on built-in data -> outputs/demo/report.md (8-18 min on 2 CPU cores)
 	.venv/bin/depth-wm demo
 
 demo-quick: setup    ## 2-minute smoke run of the demo
