@@ -69,8 +69,9 @@ def compiled_monitor_step(model, precision: str = "auto", max_autotune: bool = T
         loaded, problem = try_package(folder, policy, SurpriseStep, precision)
         if loaded is not None:
             return loaded
-        warnings.warn(f"SurpriseMonitor: not using {folder / package_files(SurpriseStep)[0]}: {problem}. Compiling the step in this process "
-                      "instead; `depth-wm export CHECKPOINT OUT --aoti-monitor` on this machine avoids that.",
+        warnings.warn(f"SurpriseMonitor: not using {folder / package_files(SurpriseStep)[0]}: {problem}. "
+                      "Compiling the step in this process instead; `depth-wm export CHECKPOINT OUT --aoti-monitor` "
+                      "on this machine avoids that.",
                       stacklevel=3)
     return compiled_frame_step(policy, precision, max_autotune=max_autotune, step=SurpriseStep)
 
