@@ -172,6 +172,12 @@ class DepthLewmConfig(PreTrainedConfig):
         dtype: Mixed precision used by lerobot-train (it reads `policy.dtype`): "bfloat16" (autocast),
             "float32", or "auto" = bfloat16 on CUDA and float32 elsewhere (resolved at construction).
             SIGReg always runs in float32.
+
+    Args (data path under lerobot-train, no effect on the model):
+        frame_cache_mb: Decoded-frame cache (train/frame_cache.py): each video file is decoded once, in
+            full, and its frames are served from memory, up to this many MiB per process (each DataLoader
+            worker has its own). 0 = off (LeRobot seeks and decodes every clip). The same frames as
+            LeRobot's PyAV decoder, bit for bit; only `--dataset.video_backend=pyav` runs use it.
     """
 
     # Encoder
@@ -236,6 +242,9 @@ class DepthLewmConfig(PreTrainedConfig):
     scheduler_warmup_fraction: float = 0.01
     dtype: str = "auto"
 
+    # Data path
+    frame_cache_mb: int = 0
+
     # Pixels are normalised with ImageNet mean/std inside the model; depth is converted by its own
     # processor step; so the normaliser leaves every VISUAL feature untouched (LeRobot's
     # `use_imagenet_stats` then has no effect on this policy).
@@ -286,6 +295,10 @@ class DepthLewmConfig(PreTrainedConfig):
         if not isinstance(self.replinear_rank, int) or self.replinear_rank < 0:
             raise ConfigError(
                 f"`replinear_rank` must be an integer >= 0 (0 = no branches). Got replinear_rank={self.replinear_rank!r}."
+            )
+        if not isinstance(self.frame_cache_mb, int) or self.frame_cache_mb < 0:
+            raise ConfigError(
+                f"`frame_cache_mb` must be an integer >= 0 (0 = no decoded-frame cache). Got frame_cache_mb={self.frame_cache_mb!r}."
             )
         if self.cem_elites > self.cem_samples:
             raise ConfigError(

@@ -34,6 +34,7 @@ from lerobot_depth_wm.configuration_depth_lewm import DepthLewmConfig
 from lerobot_depth_wm.distributed import global_share, world_size
 from lerobot_depth_wm.errors import BatchError, CheckpointError
 from lerobot_depth_wm.losses import SIGReg, depth_alignment_loss, prediction_loss
+from lerobot_depth_wm.model.latent_stats import between_episode_share, effective_rank
 from lerobot_depth_wm.model.replinear import is_branch_key, merged_state_dict
 from lerobot_depth_wm.model.teacher import encode_teacher, teacher_pass_dtype
 from lerobot_depth_wm.model.teacher_view import grayscale_view
@@ -45,6 +46,7 @@ from lerobot_depth_wm.pretrained_files import (
     load_config,
     read_safetensors_header,
 )
+from lerobot_depth_wm.train import curves
 
 NORMALIZER_EPS = 1e-8  # LeRobot's NormalizerProcessorStep default
 
@@ -62,13 +64,6 @@ def normalised_action_range(stats: dict, mode: NormalizationMode) -> list[list[f
     elif mode is NormalizationMode.MIN_MAX:
         low, high = -np.ones_like(low), np.ones_like(high)
     return [low.tolist(), high.tolist()]
-
-
-def effective_rank(z: Tensor) -> Tensor:
-    """exp(entropy) of the normalised singular values of centred (n, D) latents: D = isotropic, 1 = collapsed."""
-    s = torch.linalg.svdvals(z - z.mean(0, keepdim=True))
-    p = s / s.sum().clamp_min(1e-12)
-    return torch.exp(-(p * torch.log(p.clamp_min(1e-12))).sum())
 
 
 class DepthLewmPolicy(PreTrainedPolicy):
@@ -220,16 +215,31 @@ class DepthLewmPolicy(PreTrainedPolicy):
         with torch.no_grad():  # collapse monitor on the real frames
             flat = torch.nan_to_num(z.detach().float()[frame_valid])  # (n, D); NaN is reported below
             terms["latent_std"] = flat.std(0).mean() if flat.shape[0] > 1 else flat.new_zeros(())
-            terms["effective_rank"] = effective_rank(flat) if flat.shape[0] > 1 else flat.new_zeros(())
             finite = torch.stack([torch.isfinite(rgb).all(), torch.isfinite(actions).all(), torch.isfinite(loss.detach())])
         values = torch.stack([v.detach().float() for v in terms.values()]).tolist()  # one device sync
         finite_flags = finite.tolist()
         if not all(finite_flags):
             raise BatchError(self._non_finite_message(batch, step, {cfg.rgb_key: rgb, ACTION: actions}, finite_flags[-1]))
+        logs = dict(zip(terms, values, strict=True))
+        logs.update(self._spread_logs(flat.cpu(), batch, frame_valid.cpu()))
         if self.training:
             self.train_step += 1
-        logs = dict(zip(terms, values, strict=True))
+            curves.record(int(self.train_step), logs)
         return loss, logs
+
+    def _spread_logs(self, flat: Tensor, batch: dict, frame_valid: Tensor) -> dict[str, float]:
+        """What tells a collapsed batch from a learning one (model/latent_stats.py, eval/spread.py use the same):
+        effective_rank of the batch's frames, episode_share (their between-episode variance share; the frames
+        of one clip share an episode, so with one clip per episode it is the between-clip share), and
+        sigreg_floor, the SIGReg statistic's expected value for a Gaussian batch (sigreg_loss near it: SIGReg
+        is satisfied, or, at a small batch, cannot tell)."""
+        logs = {"effective_rank": effective_rank(flat) if flat.shape[0] > 1 else 0.0,
+                "sigreg_floor": self.sigreg.gaussian_floor()}
+        episodes = batch.get("episode_index")
+        if isinstance(episodes, Tensor) and episodes.numel() == frame_valid.shape[0]:
+            per_frame = episodes.reshape(-1, 1).cpu().expand(frame_valid.shape)[frame_valid]  # (n,)
+            logs["episode_share"] = between_episode_share(flat, per_frame) if flat.shape[0] > 1 else 0.0
+        return logs
 
     def _teacher_view(self, batch: dict[str, Tensor], rgb: Tensor, frame_valid: Tensor) -> tuple[Tensor, Tensor]:
         """The teacher's images (model/teacher_view.py) and the frames where they are real."""

@@ -142,12 +142,25 @@ class PyAVStreamingDataset(StreamingLeRobotDataset):
         return item
 
 
+def _start_run(cfg) -> None:
+    """A depth_lewm run's own logging and data path: curves.jsonl in its output_dir, the decoded-frame cache."""
+    from lerobot_depth_wm.train import curves, frame_cache
+
+    if cfg.output_dir is not None:
+        curves.start(cfg.output_dir)
+    if not cfg.dataset.streaming:
+        frame_cache.install(cfg.policy.frame_cache_mb)
+
+
 def _preflight(make_dataset):
     """Wrap LeRobot's `make_dataset`: depth_lewm streaming runs are checked, then built as PyAVStreamingDataset."""
 
     @functools.wraps(make_dataset)
     def wrapper(cfg):
-        if not (cfg.dataset.streaming and getattr(cfg.policy, "type", None) == "depth_lewm"):
+        if getattr(cfg.policy, "type", None) != "depth_lewm":
+            return make_dataset(cfg)
+        _start_run(cfg)
+        if not cfg.dataset.streaming:
             return make_dataset(cfg)
         from lerobot.datasets import factory
 

@@ -14,7 +14,8 @@ def test_forward_logs_every_term_and_trains(tiny_rgbd, policy_kit):
     batch = kit.batch([0, 3, 5, 20])
     assert batch[RGB].shape == (4, 4, 3, 32, 32) and batch[DEPTH].shape == (4, 4, 3, 32, 32)
     loss, logs = policy.forward(batch)
-    assert set(logs) == {"pred_loss", "sigreg_loss", "depth_loss", "latent_std", "effective_rank"}
+    assert set(logs) == {"pred_loss", "sigreg_loss", "depth_loss", "latent_std", "effective_rank", "episode_share",
+                         "sigreg_floor"}
     assert all(isinstance(v, float) for v in logs.values())
     cfg = policy.config
     expected = logs["pred_loss"] + cfg.sigreg_weight * logs["sigreg_loss"] + cfg.depth_weight * logs["depth_loss"]
@@ -196,13 +197,41 @@ def test_use_state_conditions_the_predictor(tiny_rgbd, policy_kit):
         policy.rollout(z, torch.zeros(1, 2, 3), horizon=1)
 
 
-def test_effective_rank_monitor_tells_isotropic_from_collapsed():
-    from lerobot_depth_wm.modeling_depth_lewm import effective_rank
+def test_logged_rank_and_share_tell_isotropic_from_collapsed_batches(tiny_rgb, policy_kit):
+    from lerobot_depth_wm.model.latent_stats import between_episode_share, effective_rank
 
     torch.manual_seed(0)
-    iso = effective_rank(torch.randn(512, 16)).item()
-    collapsed = effective_rank(torch.randn(512, 1) * torch.randn(1, 16) + 1e-4 * torch.randn(512, 16)).item()
-    assert iso > 14 and collapsed < 1.5
+    iso = torch.randn(512, 16)
+    collapsed = torch.randn(512, 1) * torch.randn(1, 16) + 1e-4 * torch.randn(512, 16)  # one direction
+    assert effective_rank(iso) > 14 and effective_rank(collapsed) < 1.01
+    episodes = torch.arange(512) // 64  # 8 episodes
+    assert between_episode_share(iso, episodes) < 0.05  # isotropic noise: the episode explains ~nothing
+    per_episode = torch.randn(8, 16)[episodes] + 0.01 * torch.randn(512, 16)  # one point per episode
+    assert between_episode_share(per_episode, episodes) > 0.99
+    # the policy logs these very statistics of the batch's latents (eval/spread.py reports the same)
+    kit = policy_kit(tiny_rgb)
+    policy = kit.policy.train()
+    batch = kit.batch(indices=(5, 6, 20, 21))  # clips of both episodes, none reaching before its start
+    _, logs = policy.forward(batch)
+    with torch.no_grad():
+        z = policy.model.encode(batch[RGB]).flatten(0, 1)  # (B*T, D): no padding in this batch
+    frames_episode = batch["episode_index"].repeat_interleave(batch[RGB].shape[1])
+    assert logs["effective_rank"] == pytest.approx(effective_rank(z), rel=1e-3)
+    assert logs["episode_share"] == pytest.approx(between_episode_share(z, frames_episode), rel=1e-3, abs=1e-6)
+    assert logs["sigreg_floor"] == pytest.approx(policy.sigreg.gaussian_floor())
+
+
+def test_sigreg_floor_is_the_statistic_of_gaussian_batches_at_any_batch_size():
+    from lerobot_depth_wm.losses import SIGReg
+
+    sigreg = SIGReg(num_projections=512, num_knots=17, t_max=3.0, seed=0)
+    assert sigreg.gaussian_floor() == pytest.approx(1.0525, abs=1e-3)  # method.md: ~1.05 at B = 128
+    assert sigreg.collapsed_value(128) == pytest.approx(51.46, abs=0.05)  # method.md: ~51.5 all-zero
+    torch.manual_seed(0)
+    for n in (8, 128):
+        mean = sum(float(sigreg(torch.randn(n, 4, 32), step=k)) for k in range(40)) / 40
+        assert mean == pytest.approx(sigreg.gaussian_floor(), rel=0.05), n
+        assert float(sigreg(torch.zeros(n, 4, 32))) == pytest.approx(sigreg.collapsed_value(n), rel=1e-4)
 
 
 def test_grayscale_teacher_trains_without_depth_and_is_the_frames_luma(tiny_rgb, policy_kit):
@@ -214,7 +243,8 @@ def test_grayscale_teacher_trains_without_depth_and_is_the_frames_luma(tiny_rgb,
     assert DEPTH not in batch
     rgb = batch[RGB].clone().requires_grad_()
     loss, logs = policy.forward({**batch, RGB: rgb})
-    assert set(logs) == {"pred_loss", "sigreg_loss", "grayscale_loss", "latent_std", "effective_rank"}
+    assert set(logs) == {"pred_loss", "sigreg_loss", "grayscale_loss", "latent_std", "effective_rank",
+                         "episode_share", "sigreg_floor"}
     assert logs["grayscale_loss"] > 0
     assert loss.item() == pytest.approx(logs["pred_loss"] + 0.1 * logs["grayscale_loss"], rel=1e-5)
     loss.backward()

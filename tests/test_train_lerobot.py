@@ -10,6 +10,8 @@ from pathlib import Path
 import pytest
 from safetensors import safe_open
 
+from lerobot_depth_wm.train.curves import CURVES_FILE, read_curves
+
 REPO = Path(__file__).parent.parent
 LEROBOT_TRAIN = str(Path(sys.executable).parent / "lerobot-train")
 TINY_FLAGS = [  # on top of the CPU config: 32 px and a smaller encoder so each step takes ~1 s on 2 cores
@@ -49,8 +51,14 @@ def test_lerobot_train_depth_lewm_trains_saves_and_resumes(make_dataset, tmp_pat
     )
     rows = _logged_steps(log)
     assert [r["step"] for r in rows] == [1, 2]
-    for key in ("loss", "pred_loss", "sigreg_loss", "depth_loss", "latent_std", "effective_rank"):
+    curve_keys = ("pred_loss", "sigreg_loss", "depth_loss", "latent_std", "effective_rank", "episode_share",
+                  "sigreg_floor")
+    for key in ("loss", *curve_keys):
         assert all(key in r for r in rows), key
+    curves = read_curves(out / CURVES_FILE)  # every step on disk, whatever the logger
+    assert [c["step"] for c in curves] == [1, 2] and all(set(curve_keys) <= set(c) for c in curves)
+    assert all(0 <= c["episode_share"] <= 1 and 0 < c["effective_rank"] <= 192 for c in curves)
+    assert curves[0]["sigreg_floor"] == pytest.approx(1.0525, abs=1e-3)
     ckpt = out / "checkpoints" / "000002" / "pretrained_model"
     config = json.loads((ckpt / "config.json").read_text())
     assert config["type"] == "depth_lewm" and config["replinear_rank"] == 16 and config["image_size"] == 32
@@ -66,6 +74,7 @@ def test_lerobot_train_depth_lewm_trains_saves_and_resumes(make_dataset, tmp_pat
     log = _run(["--resume=true", f"--config_path={ckpt / 'train_config.json'}", "--steps=3"], tmp_path)
     rows = _logged_steps(log)
     assert [r["step"] for r in rows] == [3]
+    assert [c["step"] for c in read_curves(out / CURVES_FILE)] == [1, 2, 3]  # the resumed run appends
     with safe_open(out / "checkpoints" / "000003" / "pretrained_model" / "model.safetensors", framework="pt") as fh:
         assert int(fh.get_tensor("train_step")) == 3  # the policy's step counter continued
 

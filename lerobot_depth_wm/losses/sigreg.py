@@ -54,6 +54,19 @@ class SIGReg(nn.Module):
         self.register_buffer("target", torch.exp(-t.square() / 2), persistent=False)  # ECF of N(0, 1)
         self.register_buffer("weights", weights * torch.exp(-t.square() / 2), persistent=False)
 
+    def gaussian_floor(self) -> float:
+        """The statistic's expected value for i.i.d. N(0, I) latents: sum_k w_k (1 - exp(-t_k^2)), about 1.06.
+
+        For n Gaussian samples E[n |ECF_n(t) - phi(t)|^2] = 1 - phi(t)^2 exactly, so the floor is the same at
+        every batch size; what the batch size changes is how far above it a degenerate batch can sit
+        (`collapsed_value`), i.e. how much the statistic can tell.
+        """
+        return float((self.weights * (1 - torch.exp(-self.knots.square()))).sum())
+
+    def collapsed_value(self, n: float) -> float:
+        """The statistic of a batch of n identical latents at 0: n sum_k w_k (1 - exp(-t_k^2 / 2))^2 (51.5 at n=128)."""
+        return float(n * (self.weights * (1 - self.target).square()).sum())
+
     def directions(self, dim: int, step: int, device: torch.device) -> Tensor:
         """(D, M) unit columns from a generator seeded by (seed, step): the same on every rank."""
         gen = torch.Generator().manual_seed(self.seed * 1_000_003 + int(step))

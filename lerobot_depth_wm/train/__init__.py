@@ -1,0 +1,1 @@
+"""The `lerobot-train` integration: learning-curve logging and the decoded-frame cache."""
