@@ -18,6 +18,7 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "convert": ("dataset_conversion.cli", "convert robot logs / TartanGround / synthetic scenes to LeRobotDataset v3"),
     "export": ("lerobot_depth_wm.export", "merge RepLinear branches and write a deployable pretrained folder"),
     "eval": ("lerobot_depth_wm.eval.cli", "evaluate policies on datasets: VO probe, surprise, rollout, geometry"),
+    "curves": ("lerobot_depth_wm.eval.curves", "learning curves of a training run: per-step terms and held-out VO / rank per checkpoint"),
     "compare": ("lerobot_depth_wm.eval.compare", "train variants, export them and evaluate them in one command"),
     "monitor": ("lerobot_depth_wm.monitor.cli", "online surprise over a bag / robolog / dataset stream: threshold, events, timeline"),
     "plan": ("lerobot_depth_wm.envs.closed_loop", "closed-loop goal reaching: policies vs random / zero / forward / oracle baselines"),

@@ -153,3 +153,59 @@ def test_compare_trains_every_variant_per_seed_exports_merged_evaluates_and_aggr
     lines = []
     compare.run_comparison(config, log=lines.append)
     assert any("reusing" in line for line in lines) and not any("training" in line for line in lines)
+
+
+@pytest.mark.slow
+def test_an_interrupted_compare_resumes_training_and_reuses_what_finished(tmp_path, make_dataset):
+    """kill -9 while the second variant trains; the next run reuses the first, resumes the second from its
+    checkpoint, evaluates; a third run trains and evaluates nothing and writes the same report."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    import yaml
+
+    field = make_dataset(image_size=32, n_episodes=3, n_frames=20)
+    config = _tiny_config(tmp_path, field.root, field.root)
+    config["datasets"] = {"field": {"root": str(field.root), "repo_id": field.repo_id},
+                          "again": {"root": str(field.root), "repo_id": field.repo_id}}
+    config["train"]["args"] = ["--steps=9", "--save_freq=3", "--batch_size=4", "--log_freq=1"]
+    config["evaluate"] = {"datasets": ["field", "again"],
+                          "options": {"metrics": ["vo"], "n_bootstrap": 50}}
+    config["curves"] = {"datasets": ["field"], "probe_train": "field"}
+    path = tmp_path / "cmp.yaml"
+    path.write_text(yaml.safe_dump(config, sort_keys=False))  # variants train in their order: vanilla first
+    cmd = [sys.executable, "-m", "lerobot_depth_wm.cli", "compare", "--config", str(path)]
+    second = tmp_path / "cmp" / "train" / "depth_reg" / "checkpoints" / "last" / "training_state" / "training_step.json"
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    deadline = time.time() + 300
+    while not second.is_file() and proc.poll() is None and time.time() < deadline:
+        time.sleep(0.05)
+    os.killpg(proc.pid, signal.SIGKILL)  # compare and its lerobot-train, mid-run
+    proc.wait()
+    assert second.is_file() and not (tmp_path / "cmp" / "eval" / "report.md").exists()
+    vanilla_final = tmp_path / "cmp" / "train" / "vanilla" / "checkpoints" / "000009" / "pretrained_model"
+    vanilla_weights = (vanilla_final / "model.safetensors").read_bytes()
+    stopped_at = compare.training_progress(tmp_path / "cmp" / "train" / "depth_reg")
+    assert stopped_at is not None and stopped_at[0] < 9  # killed between two checkpoints
+
+    lines = []
+    compare.run_comparison(config, log=lines.append)
+    text = "\n".join(lines)
+    assert "vanilla: reusing" in text and "training vanilla" not in text
+    assert f"resuming depth_reg at step {stopped_at[0]} of 9" in text and "training depth_reg" not in text
+    assert compare.training_progress(tmp_path / "cmp" / "train" / "depth_reg") == (9, 9)
+    assert (vanilla_final / "model.safetensors").read_bytes() == vanilla_weights  # what finished was not touched
+    report = (tmp_path / "cmp" / "eval" / "report.md").read_text()
+    assert "![learning curves](curves.png)" in report and (tmp_path / "cmp" / "eval" / "curves.png").is_file()
+    held = json.loads((tmp_path / "cmp" / "eval" / "curves" / "depth_reg" / "heldout_curves.json").read_text())
+    assert [r["step"] for r in held["rows"]] == [3, 6, 9]
+
+    lines = []
+    compare.run_comparison(config, log=lines.append)
+    text = "\n".join(lines)
+    assert "training" not in text and "resuming" not in text and "learning curves of" not in text
+    assert "reusing the evaluation" in text
+    assert (tmp_path / "cmp" / "eval" / "report.md").read_text() == report

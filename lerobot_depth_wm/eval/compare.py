@@ -1,13 +1,17 @@
 """`depth-wm compare`: from raw logs (or converted datasets) to the paper's Table 1 in one command.
 
-Steps, each skipped when its output already exists (re-running a finished comparison only re-evaluates):
+Steps, each skipped when its output already exists, so an interrupted comparison continues where it stopped:
   1. convert: datasets with a `convert:` block and no folder yet are converted (`dataset_conversion.convert`);
   2. train: one `lerobot-train` subprocess per variant (vanilla, depth-regularized, DINOv2 reference,
      ablations) and seed, all with the same base config and training arguments plus the variant's own
-     arguments (and `--seed=<k>`);
+     arguments (and `--seed=<k>`); a run that reached its last step is reused, one interrupted after a
+     checkpoint continues with `lerobot-train --resume=true`, one interrupted before any is started again;
+  2b. with `curves:`, every saved checkpoint of each run is evaluated on held-out data (eval/curves.py) and
+     `eval/<seed>/curves.png` (and `curves.png` at the root) plot them with the per-step training terms;
   3. export: each variant's last checkpoint is merged (`lerobot_depth_wm.export.merge_policy`: RepLinear
      branches folded into the base weights) and written with its processors to `<output_dir>/export/<variant>`;
-  4. evaluate: `eval.suite.evaluate` on the in-domain validation and out-of-domain datasets.
+  4. evaluate: `eval.suite.evaluate` on the in-domain validation and out-of-domain datasets; reused when an
+     earlier run evaluated the same exports with the same settings (`eval/<seed>/compare_inputs.json`).
   5. with `seeds:`, aggregate (`eval.seeds`): across-seed means, t-intervals, paired differences against the
      baseline and the paper's-direction column, in `<output_dir>/report.md` and `<output_dir>/results.json`.
 
@@ -33,12 +37,18 @@ Config (YAML; relative paths are relative to the working directory):
       baseline: vanilla             # paired differences are taken against it (default vanilla)
       model: depth_reg              # the paper's model (default depth_reg)
     plan: {episodes: 20}            # optional: closed-loop goal reaching per variant (eval/plan_metric.py)
+    curves:                         # optional: held-out learning curves from every checkpoint (--save_freq)
+      datasets: [field_heldout, field_val]   # evaluate.datasets-style names
+      probe_train: field_heldout    # the VO probe is fit on this dataset's training episodes
 """
 
 from __future__ import annotations
 
 import argparse
+import hashlib
+import json
 import os
+import shutil
 import shlex
 import subprocess
 import sys
@@ -92,6 +102,14 @@ def validate_config(config: dict, where: str = "compare config") -> dict:
         if (not isinstance(seeds, list) or not seeds or not all(isinstance(x, int) and not isinstance(x, bool) for x in seeds)
                 or len(set(seeds)) != len(seeds)):
             raise ConfigError(f"{where}: `seeds` must be a non-empty list of distinct integers (e.g. [0, 1, 2]); got {seeds!r}.")
+    curves = config.get("curves")
+    if curves is not None:
+        if not isinstance(curves, dict) or not curves.get("datasets") or curves.get("probe_train") not in curves["datasets"]:
+            raise ConfigError(f"{where}: `curves` needs `datasets` (a list of dataset names) and `probe_train`, one "
+                              f"of them; got {curves!r}.")
+        for name in curves["datasets"]:
+            if name not in datasets:
+                raise ConfigError(f"{where}: curves.datasets entry {name!r} is not one of datasets {sorted(datasets)}.")
     table = config.get("paper_table")
     if table is not None:
         unknown = sorted(set(table) - set(PAPER_TABLE_KEYS))
@@ -144,12 +162,16 @@ def convert_datasets(config: dict, log=print) -> None:
         convert(source, input_path, spec.get("repo_id", f"local/{name}"), spec["root"], **conv)
 
 
+def _lerobot_train() -> str:
+    exe = Path(sys.executable).with_name("lerobot-train")
+    return str(exe) if exe.exists() else "lerobot-train"
+
+
 def lerobot_train_command(config: dict, variant: str, output_dir: Path, seed: int | None = None) -> list[str]:
     """The `lerobot-train` argv of one variant (base config + shared args + the variant's args [+ --seed])."""
     train = config["train"]
     spec = config["datasets"][train["dataset"]]
-    exe = Path(sys.executable).with_name("lerobot-train")
-    cmd = [str(exe) if exe.exists() else "lerobot-train"]
+    cmd = [_lerobot_train()]
     if train.get("config_path"):
         cmd.append(f"--config_path={train['config_path']}")
     if spec.get("root") and (Path(spec["root"]).exists() or spec.get("convert")):
@@ -194,50 +216,75 @@ def last_checkpoint(train_dir: Path) -> Path | None:
     return folder if (folder / "model.safetensors").is_file() else None
 
 
+def training_progress(train_dir: Path) -> tuple[int, int] | None:
+    """(steps done at the last checkpoint, steps asked for) of a lerobot-train output_dir; None without one."""
+    last = train_dir / "checkpoints" / "last"
+    try:
+        done = json.loads((last / "training_state" / "training_step.json").read_text())["step"]
+        total = json.loads((last / "pretrained_model" / "train_config.json").read_text())["steps"]
+    except (OSError, ValueError, KeyError):
+        return None
+    return int(done), int(total)
+
+
+def finished_checkpoint(train_dir: Path) -> Path | None:
+    """The last checkpoint when the run reached its final step, else None."""
+    progress = training_progress(train_dir)
+    return last_checkpoint(train_dir) if progress is not None and progress[0] >= progress[1] else None
+
+
 def train_dir_of(config: dict, variant: str, seed: int | None = None) -> Path:
     return Path(config["output_dir"]).absolute() / "train" / (f"seed{seed}" if seed is not None else "") / variant
 
 
 def train_variant(config: dict, variant: str, log=print, dry_run: bool = False, seed: int | None = None) -> Path:
-    """Run lerobot-train for `variant` (at `seed`) unless its last checkpoint exists; returns the pretrained folder."""
+    """Run lerobot-train for `variant` (at `seed`) to its last step; returns the final pretrained folder.
+
+    A run that finished is reused; one interrupted after a checkpoint resumes from it (`--resume=true`, the
+    checkpoint's own train_config.json); one interrupted before its first checkpoint starts again.
+    """
     train_dir = train_dir_of(config, variant, seed)
     name = variant if seed is None else f"{variant} seed {seed}"
-    done = last_checkpoint(train_dir)
+    done = finished_checkpoint(train_dir)
     if done is not None:
         log(f"[compare] {name}: reusing {done}")
         return done
-    if train_dir.exists():
-        raise CompareError(
-            f"{train_dir} exists without a finished checkpoint (an interrupted run?). Delete it to retrain, or "
-            f"resume it with `lerobot-train --resume=true --config_path={train_dir}/checkpoints/last/pretrained_model/"
-            "train_config.json` and re-run compare."
-        )
-    settings = (config["variants"][variant] or {}).get("dinov2_random")
-    if settings is not None and not dry_run:
-        _write_random_dinov2(_random_dinov2_path(config, variant, seed), settings, seed)
-    cmd = lerobot_train_command(config, variant, train_dir, seed)
-    log(f"[compare] training {name}: {shlex.join(cmd)}")
+    progress = training_progress(train_dir)
+    if progress is not None:
+        train_config = train_dir / "checkpoints" / "last" / "pretrained_model" / "train_config.json"
+        cmd = [_lerobot_train(), "--resume=true", f"--config_path={train_config}"]
+        log(f"[compare] resuming {name} at step {progress[0]} of {progress[1]}: {shlex.join(cmd)}")
+    else:
+        if train_dir.exists() and not dry_run:
+            log(f"[compare] {name}: {train_dir} holds no checkpoint (interrupted before its first save): starting again")
+            shutil.rmtree(train_dir)
+        settings = (config["variants"][variant] or {}).get("dinov2_random")
+        if settings is not None and not dry_run:
+            _write_random_dinov2(_random_dinov2_path(config, variant, seed), settings, seed)
+        cmd = lerobot_train_command(config, variant, train_dir, seed)
+        log(f"[compare] training {name}: {shlex.join(cmd)}")
     if dry_run:
         return train_dir / "checkpoints" / "last" / "pretrained_model"
     train_dir.parent.mkdir(parents=True, exist_ok=True)
     log_file = train_dir.parent / f"{variant}.log"
-    returncode, tail = _run_streaming(cmd, log_file, prefix=f"[{name}] ")
+    returncode, tail = _run_streaming(cmd, log_file, prefix=f"[{name}] ", append=progress is not None)
     if returncode != 0:
         raise CompareError(f"lerobot-train for variant {name!r} failed (exit {returncode}); full log {log_file}:\n{tail}")
-    done = last_checkpoint(train_dir)
+    done = finished_checkpoint(train_dir)
     if done is None:
-        raise CompareError(f"lerobot-train for {name!r} finished but wrote no checkpoint under {train_dir}; set save_freq.")
+        raise CompareError(f"lerobot-train for {name!r} finished but wrote no final checkpoint under {train_dir}; "
+                           "set save_freq.")
     return done
 
 
-def _run_streaming(cmd: list[str], log_file: Path, prefix: str, tail_lines: int = 15) -> tuple[int, str]:
+def _run_streaming(cmd: list[str], log_file: Path, prefix: str, tail_lines: int = 15, append: bool = False) -> tuple[int, str]:
     """Run `cmd`, writing its combined output to `log_file` and echoing LeRobot's progress lines live.
 
     lerobot-train logs one line per `log_freq` steps (loss terms, step time); those, and errors, are what a
     person watching wants to see. Returns the exit code and the last `tail_lines` lines.
     """
     lines: list[str] = []
-    with log_file.open("w") as sink, subprocess.Popen(
+    with log_file.open("a" if append else "w") as sink, subprocess.Popen(
         cmd, env=dict(os.environ), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, bufsize=1
     ) as proc:
         for line in proc.stdout:
@@ -262,7 +309,7 @@ def export_variant(checkpoint: Path, out: Path, log=print) -> Path:
 def run_comparison(
     config: dict | str | Path,
     *,
-    overwrite: bool = True,
+    overwrite: bool = False,
     dry_run: bool = False,
     log=print,
     timings: dict[str, float] | None = None,
@@ -271,7 +318,7 @@ def run_comparison(
 
     Args:
         config: a parsed config mapping or the path of a YAML file (configs/compare/*.yaml).
-        overwrite: replace `eval/results.json` files from an earlier run.
+        overwrite: evaluate again even where an earlier run evaluated the same exports with the same settings.
         dry_run: print the lerobot-train commands and stop (nothing is written).
         timings: when given, filled with the wall time of each stage in seconds, in order; a stage whose
             output an earlier run left is labelled "(reused from an earlier run)".
@@ -297,26 +344,124 @@ def run_comparison(
     for seed, sub in seed_runs(config):
         label = "" if seed is None else f" seed {seed}"
         checkpoints = {
-            v: stage(f"train {v}{label} (lerobot-train)", last_checkpoint(train_dir_of(config, v, seed)) is not None,
+            v: stage(f"train {v}{label} (lerobot-train)", finished_checkpoint(train_dir_of(config, v, seed)) is not None,
                      lambda v=v: train_variant(config, v, log, dry_run, seed))
             for v in config["variants"]
         }
         if dry_run:
             continue
+        eval_dir = out / "eval" / sub
+        if config.get("curves"):
+            stage(f"learning curves{label}", False, lambda: run_curves_of(config, seed, eval_dir, log))
         exports = stage(f"export merged{label}", False,
                         lambda: {v: export_variant(c, out / "export" / sub / v, log) for v, c in checkpoints.items()})
-        results = stage(f"evaluate{label}", False,
-                        lambda: evaluate_exports(config, exports, log, overwrite=overwrite, eval_dir=out / "eval" / sub))
-        if config.get("plan"):
-            from lerobot_depth_wm.eval.plan_metric import run_plan_metric
+        inputs = evaluation_inputs(config, exports)
+        results = None if overwrite else reusable_results(eval_dir, inputs)
+        if results is not None:
+            log(f"[compare] {eval_dir}: reusing the evaluation of these exports ({EVAL_INPUTS})")
+            timings[f"evaluate{label} (reused from an earlier run)"] = 0.0
+        else:
+            results = stage(f"evaluate{label}", False,
+                            lambda: evaluate_exports(config, exports, log, overwrite=True, eval_dir=eval_dir))
+            if config.get("plan"):
+                from lerobot_depth_wm.eval.plan_metric import run_plan_metric
 
-            results["plan"] = stage(f"plan (closed loop){label}", False,
-                                    lambda: run_plan_metric(config, exports, log, eval_dir=out / "eval" / sub))
+                results["plan"] = stage(f"plan (closed loop){label}", False,
+                                        lambda: run_plan_metric(config, exports, log, eval_dir=eval_dir))
+            if config.get("curves"):
+                _append_curves_to_report(eval_dir / "report.md", "curves.png")
+            (eval_dir / EVAL_INPUTS).write_text(json.dumps(inputs, indent=2))  # last: marks the evaluation complete
         if seed is not None:
             per_seed[seed] = results
     if dry_run or not per_seed:
         return results
-    return stage("aggregate seeds", False, lambda: aggregate_seeds(config, per_seed, log))
+    agg = stage("aggregate seeds", False, lambda: aggregate_seeds(config, per_seed, log))
+    if config.get("curves"):
+        plot_all_curves(config, out / "curves.png", [s for s, _ in seed_runs(config)])
+        _append_curves_to_report(out / "report.md", "curves.png")
+    return agg
+
+
+EVAL_INPUTS = "compare_inputs.json"
+
+
+def evaluation_inputs(config: dict, exports: dict[str, Path]) -> dict:
+    """What an evaluation's numbers depend on: the exported weights (SHA-256), the datasets and the settings."""
+    def digest(path: Path) -> str:
+        h = hashlib.sha256()
+        with path.open("rb") as fh:
+            for block in iter(lambda: fh.read(1 << 20), b""):
+                h.update(block)
+        return h.hexdigest()
+
+    return {
+        "exports": {v: digest(Path(p) / "model.safetensors") for v, p in exports.items()},
+        "datasets": {n: _dataset_source(config["datasets"][n]) for n in config["evaluate"]["datasets"]},
+        "evaluate": config["evaluate"],
+        "plan": config.get("plan"),
+    }
+
+
+def reusable_results(eval_dir: Path, inputs: dict) -> dict | None:
+    """An earlier run's results for the same inputs (with its plan results), or None."""
+    try:
+        if json.loads((eval_dir / EVAL_INPUTS).read_text()) != json.loads(json.dumps(inputs)):
+            return None
+        results = json.loads((eval_dir / "results.json").read_text())
+        if inputs.get("plan"):
+            results["plan"] = json.loads((eval_dir / "plan" / "results.json").read_text())
+    except (OSError, ValueError):
+        return None
+    return results
+
+
+def run_curves_of(config: dict, seed: int | None, eval_dir: Path, log=print) -> None:
+    """Held-out learning curves of every variant at `seed` (eval/curves.py), skipped where already computed;
+    then `eval_dir/curves.png`."""
+    from lerobot_depth_wm.eval.curves import HELDOUT_FILE, checkpoint_steps, heldout_curves
+
+    spec = config["curves"]
+    datasets = {n: _dataset_source(config["datasets"][n]) for n in spec["datasets"]}
+    options = options_from_dict({"probe_train": spec["probe_train"], "n_bootstrap": spec.get("n_bootstrap", 200)})
+    for variant in config["variants"]:
+        train_dir, out = train_dir_of(config, variant, seed), eval_dir / "curves" / variant
+        steps = [s for s, _ in checkpoint_steps(train_dir)]
+        try:
+            done = [r["step"] for r in json.loads((out / HELDOUT_FILE).read_text())["rows"]]
+        except (OSError, ValueError, KeyError):
+            done = None
+        if done == steps:
+            continue
+        log(f"[compare] learning curves of {variant}: checkpoints {steps} on {list(datasets)}")
+        heldout_curves(train_dir, datasets, out, options)
+    plot_all_curves(config, eval_dir / "curves.png", [seed])
+
+
+def plot_all_curves(config: dict, path: Path, seeds: list[int | None]) -> Path:
+    """curves.png: every variant (and seed) of the comparison, training terms and held-out checkpoints."""
+    from lerobot_depth_wm.eval.curves import HELDOUT_FILE, plot_learning_curves
+    from lerobot_depth_wm.train.curves import CURVES_FILE, read_curves
+
+    out = Path(config["output_dir"]).absolute()
+    runs = {}
+    for seed in seeds:
+        sub = "" if seed is None else f"seed{seed}"
+        for variant in config["variants"]:
+            train_file = train_dir_of(config, variant, seed) / CURVES_FILE
+            held = out / "eval" / sub / "curves" / variant / HELDOUT_FILE
+            runs[variant + ("" if seed is None else f" s{seed}")] = {
+                "train": read_curves(train_file) if train_file.is_file() else [],
+                "heldout": json.loads(held.read_text())["rows"] if held.is_file() else [],
+            }
+    plot_dataset = [d for d in config["curves"]["datasets"] if d != config["curves"]["probe_train"]]
+    return plot_learning_curves(runs, path, plot_dataset[0] if plot_dataset else None)
+
+
+def _append_curves_to_report(report: Path, image: str) -> None:
+    if report.is_file() and f"]({image})" not in report.read_text():
+        report.write_text(report.read_text().rstrip("\n") + f"\n\n## Learning curves\n\nTraining terms per step "
+                          f"(curves.jsonl of each run) and every checkpoint on held-out data (eval/curves.py):\n\n"
+                          f"![learning curves]({image})\n")
 
 
 def aggregate_seeds(config: dict, per_seed: dict[int, dict], log=print) -> dict:
@@ -350,7 +495,9 @@ def configure_compare_parser(parser: argparse.ArgumentParser) -> None:
     parser.description = (
         "Train the variants of a comparison (vanilla LeWM, depth-regularized, DINOv2 reference, ablations) with "
         "lerobot-train, export them merged, and evaluate them in-domain and out-of-domain: one command from "
-        "logs to the paper's Table 1. Finished steps are reused when re-run. With `seeds: [0, 1, 2]` in the "
+        "logs to the paper's Table 1. Finished steps are reused when re-run: a finished training, its export "
+        "and its evaluation (same weights, datasets and settings); an interrupted training resumes from its last "
+        "checkpoint. With `seeds: [0, 1, 2]` in the "
         "config every variant is trained and evaluated once per seed (lerobot-train --seed; train/, export/ "
         "and eval/ get a seed<k>/ level each) and report.md + results.json at the output root give, per "
         "variant, the across-seed mean with a Student-t interval over seeds, the paired (by seed) difference "
@@ -360,8 +507,11 @@ def configure_compare_parser(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--config", required=True, help="compare config YAML (see configs/compare/).")
     parser.add_argument("--dry-run", action="store_true", help="print the lerobot-train commands and exit.")
+    parser.add_argument("--re-evaluate", action="store_true",
+                        help="evaluate again even where an earlier run evaluated the same exports with the same "
+                             "settings (finished trainings are still reused).")
 
 
 def run_compare(args: argparse.Namespace) -> int:
-    run_comparison(args.config, dry_run=args.dry_run)
+    run_comparison(args.config, dry_run=args.dry_run, overwrite=args.re_evaluate)
     return 0

@@ -37,7 +37,7 @@ from lerobot_depth_wm.eval.data import (
 )
 from lerobot_depth_wm.json_default import json_default
 
-METRICS = ("vo", "surprise", "rollout", "geometry")
+METRICS = ("vo", "surprise", "rollout", "geometry", "spread")  # spread (eval/spread.py) is always computed
 
 
 @dataclass
@@ -229,7 +229,7 @@ def evaluate(policies, datasets, out_dir, options: EvalOptions | None = None, *,
             "color_swap": ("colorswap" + "".join(map(str, s.color_permutation)), transforms["color_swap"]),
         }
 
-    metrics: dict[str, dict] = {m: {} for m in options.metrics}
+    metrics: dict[str, dict] = {m: {} for m in options.metrics if m != "spread"}  # latent_spread: below
     models_info: dict[str, dict] = {}
     skipped: list[str] = []
     raw_surprise: dict[str, dict] = {}
