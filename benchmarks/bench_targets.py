@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import json
 import os
 import platform
 import statistics
@@ -35,7 +36,7 @@ from pathlib import Path
 import torch
 from torch.utils.flop_counter import FlopCounterMode
 
-from bench_train import has_amx, load_config, synthetic_batch, sync
+from bench_train import CONFIGS, has_amx, load_config, synthetic_batch, sync
 
 from lerobot.optim import AdamWConfig
 
@@ -78,21 +79,23 @@ def rounds(fns: dict, n: int, device: str, gap: float = 0.0, block: int = 1) -> 
 
 
 class ReferenceViT(torch.nn.Module):
-    """LeWM's encoder as its public code builds it: transformers `ViTModel` (ViT-Tiny: width 192, 12 layers,
-    3 heads, MLP 768; no pooler, no mask token), CLS token of `last_hidden_state` (after the final LayerNorm),
-    ImageNet normalisation in front as in its preprocessing. Same FLOPs and parameters as our ViTEncoder."""
+    """LeWM's encoder as its public code builds it: transformers `ViTModel` (no pooler, no mask token), CLS token
+    of `last_hidden_state` (after the final LayerNorm), ImageNet normalisation in front as in its preprocessing.
+    Sized like the config's ViT (ViT-Tiny for the paper: width 192, 12 layers, 3 heads, MLP 768): the same FLOPs
+    and parameters as our ViTEncoder."""
 
-    def __init__(self, image_size: int, patch_size: int):
+    def __init__(self, cfg):
         super().__init__()
         from transformers import ViTConfig, ViTModel
 
         from lerobot_depth_wm.model.encoder import PixelNormalize
 
-        config = ViTConfig(hidden_size=192, num_hidden_layers=12, num_attention_heads=3, intermediate_size=768,
-                           image_size=image_size, patch_size=patch_size)
+        config = ViTConfig(hidden_size=cfg.embed_dim, num_hidden_layers=cfg.encoder_depth,
+                           num_attention_heads=cfg.encoder_heads, intermediate_size=cfg.encoder_mlp_dim,
+                           image_size=cfg.image_size, patch_size=cfg.patch_size)
         self.vit = ViTModel(config, add_pooling_layer=False, use_mask_token=False)
         self.pixel_norm = PixelNormalize()
-        self.image_size, self.out_dim = image_size, 192
+        self.image_size, self.out_dim = cfg.image_size, cfg.embed_dim
 
     def forward(self, images):
         out = self.vit(pixel_values=self.pixel_norm(images), interpolate_pos_encoding=True)
@@ -105,7 +108,7 @@ def train_step_fn(cfg, batch_size: int, device: str, bf16: bool, reference_encod
     `foreach_adamw` LeRobot's `adamw` (PyTorch's default multi-tensor AdamW) as the previous release built it."""
     policy = DepthLewmPolicy(cfg)
     if reference_encoder:
-        policy.model.encoder = ReferenceViT(cfg.image_size, cfg.patch_size)
+        policy.model.encoder = ReferenceViT(cfg)
     policy = policy.to(device).train()
     preset = cfg.get_optimizer_preset()
     if foreach_adamw:
@@ -144,7 +147,7 @@ def bench_training(name: str, batch_size: int, device: str, precisions: list[str
     print(f"  FLOPs per step: vanilla {flops['vanilla'] / 1e9:.1f} G, depth_reg {flops['depth_reg'] / 1e9:.1f} G: at equal "
           f"FLOP rates depth_reg / vanilla = {flops['vanilla'] / flops['depth_reg']:.2f}x; 0.90x needs the teacher's pass "
           f"to run {(flops['depth_reg'] / flops['vanilla'] - 1) / (1 / 0.9 - 1):.1f}x faster per FLOP than the student's step")
-    reference = base.encoder_depth == 12 and base.embed_dim == 192  # ViT-Tiny: the reference's encoder applies
+    reference = base.encoder_type == "vit"  # the reference's encoder (HF ViTModel) built to the same size
     for precision in precisions:
         fns = {k: train_step_fn(cfg, batch_size, device, precision == "bf16") for k, cfg in variants.items()}
         if reference:
@@ -308,6 +311,10 @@ def main() -> None:
                 print("(no AMX on this CPU: bf16 training rows skipped; the policy trains in float32 here)")
             bench_training("depth_lewm_paper", 8, args.device, precisions, n)
             bench_training("depth_lewm_cpu", 32, args.device, ["fp32"], n)
+            # the CPU study's recipe at its own batch size, next to the same model on LeWM's encoder
+            # (configs/depth_lewm_cpu_study.json, docs/results/recipe/)
+            study_batch = json.loads((CONFIGS / "depth_lewm_cpu_study.json").read_text())["batch_size"]
+            bench_training("depth_lewm_cpu_study", study_batch, args.device, ["fp32"], n)
     if "deploy" in args.only:
         bench_deployment("depth_lewm_paper", args.device, n * 5)
     if "plan" in args.only:

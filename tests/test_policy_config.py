@@ -145,7 +145,8 @@ def test_validate_features_names_the_problem_and_fix():
         cfg.validate_features()
 
 
-@pytest.mark.parametrize("name", ["depth_lewm_paper", "vanilla_lewm_paper", "depth_lewm_cpu", "vanilla_lewm_cpu"])
+@pytest.mark.parametrize("name", ["depth_lewm_paper", "vanilla_lewm_paper", "depth_lewm_cpu", "vanilla_lewm_cpu",
+                                  "depth_lewm_cpu_study"])
 def test_shipped_configs_parse(name):
     data = json.loads((REPO / "configs" / f"{name}.json").read_text())
     policy = dict(data["policy"])

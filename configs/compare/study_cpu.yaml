@@ -1,5 +1,8 @@
 # The CPU study: every variant of the seed paper's comparison and its open questions, 3 seeds, both kinds of
-# domain shift, on the built-in synthetic domains. Not part of CI. Run:
+# domain shift, on the built-in synthetic domains, with the CPU recipe of docs/results/recipe/
+# (configs/depth_lewm_cpu_study.json: batch 128, SIGReg's 1024 projections, lr 1e-3, 300 steps, the
+# decoded-frame cache; 24 long training episodes). Not part of CI. Run (resumable: re-run after an
+# interruption and finished trainings and evaluations are reused, an interrupted training resumes):
 #   depth-wm compare --config configs/compare/study_cpu.yaml      (writes outputs/study_cpu/report.md)
 #
 # Variants (README, "Comparing models"): vanilla LeWM; depth_reg (the paper: depth teacher 0.1 + RepLinear
@@ -8,22 +11,13 @@
 # grayscale instead of its depth: is it geometry or any extra view?); dinov2_random (the frozen-DINOv2
 # reference's code path with RANDOM weights, since no pretrained weights are reachable offline: it is a
 # frozen random-feature baseline, NOT the paper's DINOv2 number).
-# Domains: field (in-domain, robolog layout; 10 episodes -> 8 train + 2 field_val), field_dusk (appearance
-# shift of field, same geometry), offroad (geometry shift, TartanGround layout).
+# Domains: field (in-domain, robolog layout; 30 episodes of 500 frames -> 24 train + 6 field_val),
+# field_dusk (appearance shift of field, same geometry), offroad (geometry shift, TartanGround layout);
+# field_heldout (30 short episodes) fits the VO probe of the learning curves.
 #
-# Sizing (measured 2026-12-16 on the 2-core Xeon; CPU model configs/depth_lewm_cpu.json at 64 px):
-#   s/step, unloaded (the demo's README timings, batch 16): vanilla 0.72, depth_reg 0.88. Measured here at
-#   batch 16 and batch 8 for depth_reg under a load average of ~7 on 2 cores: 2.6 and 1.5 s/step, so batch 8
-#   costs ~0.55 of batch 16 -> unloaded batch 8: vanilla ~0.40, depth_reg / depth_only / grayscale ~0.48,
-#   capacity_only ~0.42, dinov2_random ~0.35 (no encoder backward); mean ~0.44 s/step.
-#   train: 18 runs (6 variants x 3 seeds) x (15 s start-up + 350 steps x 0.44 s) = 18 x 169 s = 51 min
-#   eval:  per seed 6 models x ~36 s (1,600 frames on 4 datasets, the demo's 22 ms/frame/model, with the
-#          two surprise perturbations) + the VO sanity encodings (2 untrained twins, 1 frozen CLS view, ~1
-#          model's worth) = ~4.2 min, x 3 seeds = ~13 min;  render + convert: ~1 min.
-#   => about 65 minutes on an otherwise idle machine (the issue's ceiling is 90). On a shared, loaded machine
-#   it scales with the load (~3x at a load average of 7). 350 steps at batch 8 is more optimizer steps than
-#   the demo's 300 (at batch 16, so fewer clips: 2,800 vs 4,800); that is what 18 training runs in about an
-#   hour allow. For a ~55-minute run use --steps=300 (the demo's step count).
+# Sizing (2-core AMD EPYC, docs/results/recipe/): ~5 s per step at batch 128 for vanilla, ~1.3x that for the
+# depth teacher's variants: 25-33 min per model, 18 models = about 9 hours of training, plus ~6 min of
+# evaluation per model. It will be interrupted: re-run the same command to continue.
 output_dir: outputs/study_cpu
 
 seeds: [0, 1, 2]                            # each variant trained once per seed (lerobot-train --seed=k)
@@ -35,31 +29,37 @@ datasets:
     convert:
       source: synthetic
       image_size: 64
-      val_episodes: 2                       # -> outputs/study_cpu/data/field_val
-      synthetic: {domain: field, n_episodes: 10, n_frames: 100, image_size: 64, seed: 0}
+      val_episodes: 6                       # -> outputs/study_cpu/data/field_val
+      synthetic: {domain: field, n_episodes: 30, n_frames: 500, image_size: 64, seed: 3}
   field_val:
     root: outputs/study_cpu/data/field_val
     repo_id: local/synthetic_field_val
+  field_heldout:                            # the learning curves' probe set (never trained on)
+    root: outputs/study_cpu/data/field_heldout
+    repo_id: local/synthetic_field_heldout
+    convert:
+      source: synthetic
+      image_size: 64
+      synthetic: {domain: field, n_episodes: 30, n_frames: 100, image_size: 64, seed: 7}
   field_dusk:                               # appearance shift: field's geometry, other textures / light / sky
     root: outputs/study_cpu/data/field_dusk
     repo_id: local/synthetic_field_dusk
     convert:
       source: synthetic
       image_size: 64
-      synthetic: {domain: field_dusk, n_episodes: 3, n_frames: 100, image_size: 64, seed: 2}
+      synthetic: {domain: field_dusk, n_episodes: 6, n_frames: 200, image_size: 64, seed: 2}
   offroad:                                  # geometry shift: terrain relief, obstacles, camera height / pitch
     root: outputs/study_cpu/data/offroad
     repo_id: local/synthetic_offroad
     convert:
       source: synthetic
       image_size: 64
-      synthetic: {domain: offroad, n_episodes: 3, n_frames: 100, image_size: 64, seed: 1}
+      synthetic: {domain: offroad, n_episodes: 6, n_frames: 200, image_size: 64, seed: 1}
 
 train:
   dataset: field
-  config_path: configs/depth_lewm_cpu.json  # the CPU model; every variant shares it and these arguments
-  # The demo's learning rate (a short run needs more than the paper's 5e-5); every variant gets the same.
-  args: [--steps=350, --save_freq=350, --batch_size=8, --log_freq=50, --policy.optimizer_lr=1e-3]
+  config_path: configs/depth_lewm_cpu_study.json  # the recipe; every variant shares it and these arguments
+  args: [--log_freq=25]
 
 variants:
   vanilla:                                  # LeWM baseline: no teacher, no RepLinear branches
@@ -75,6 +75,8 @@ variants:
     args: [--policy.encoder_type=dinov2, --policy.depth_weight=0.0, --policy.replinear_rank=0]
     dinov2_random: {hidden_size: 192, num_hidden_layers: 2, num_attention_heads: 3, intermediate_size: 384,
                     patch_size: 8, image_size: 64}
+
+curves: {datasets: [field_heldout, field_val], probe_train: field_heldout}
 
 evaluate:
   # `field` is evaluated so that the VO probe is fit on its training episodes (80 %; the rest are its own

@@ -82,6 +82,7 @@ def table_rows(results: dict) -> list[Row]:
         if "vo" in r:
             rows.append(Row(f"VO probe planar MSE (dx, dy, dyaw) — {d}", DOWN, cells(lambda m: r["vo"][m][d]["planar_mse"])))
             rows.append(Row(f"VO probe MSE — {d}", DOWN, cells(lambda m: r["vo"][m][d]["mse"])))
+            rows.append(Row(f"VO probe held-out skill — {d}", UP, cells(lambda m: r["vo"][m][d]["heldout_skill"])))
             if _out_of_domain(r["vo"], d):
                 rows.append(Row(f"VO probe MSE, re-centred on {d}'s mean — {d}", DOWN,
                                 cells(lambda m: r["vo"][m][d]["mse_recentred"])))
