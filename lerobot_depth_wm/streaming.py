@@ -153,7 +153,8 @@ def _start_run(cfg) -> None:
 
 
 def _preflight(make_dataset):
-    """Wrap LeRobot's `make_dataset`: depth_lewm streaming runs are checked, then built as PyAVStreamingDataset."""
+    """Wrap LeRobot's `make_dataset`: every depth_lewm run starts its curves log and frame cache (`_start_run`);
+    streaming runs are checked, then built as PyAVStreamingDataset."""
 
     @functools.wraps(make_dataset)
     def wrapper(cfg):
