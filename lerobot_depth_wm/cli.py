@@ -2,15 +2,20 @@
 
 A subcommand module exposes `configure_<name>_parser(parser)` and `run_<name>(args) -> int`; it is imported
 only when its subcommand runs, so `depth-wm --help` stays fast.
+
+Failures end the same way for every subcommand: a DepthWMError and a signal each print one `ERROR: ...`
+line on a line of its own (open progress bars are closed first), with exit status 1 and 128 + the signal
+number (SIGINT, SIGTERM and SIGHUP alike: lerobot_depth_wm/safe_write.py).
 """
 
 from __future__ import annotations
 
 import argparse
 import importlib
+import signal
 import sys
 
-from lerobot_depth_wm.errors import DepthWMError
+from lerobot_depth_wm.errors import DepthWMError, end_progress_lines
 
 # name -> (module, one-line help)
 SUBCOMMANDS: dict[str, tuple[str, str]] = {
@@ -52,14 +57,21 @@ def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     args = build_parser(argv).parse_args(argv)
     module = importlib.import_module(SUBCOMMANDS[args.command][0])
-    try:
-        return int(getattr(module, f"run_{args.command}")(args) or 0)
-    except DepthWMError as err:
-        print(f"ERROR: {err}", file=sys.stderr)
-        return 1
-    except KeyboardInterrupt:
-        print("Interrupted.", file=sys.stderr)
-        return 130
+    from lerobot_depth_wm.safe_write import signals_as_interrupt
+
+    with signals_as_interrupt():
+        try:
+            return int(getattr(module, f"run_{args.command}")(args) or 0)
+        except DepthWMError as err:
+            end_progress_lines()
+            print(f"ERROR: {err}", file=sys.stderr)
+            return 1
+        except KeyboardInterrupt as err:  # Ctrl-C, SIGTERM, SIGHUP (safe_write.Interrupted)
+            end_progress_lines()
+            signum = getattr(err, "signum", signal.SIGINT)
+            message = getattr(err, "message", None) or f"interrupted by {signal.Signals(signum).name}."
+            print(f"ERROR: {message}", file=sys.stderr)
+            return 128 + signum
 
 
 if __name__ == "__main__":

@@ -40,9 +40,25 @@ def show_uncaught_as_one_line() -> None:
 
     def hook(exc_type, exc, tb):
         if issubclass(exc_type, DepthWMError):
+            end_progress_lines()
             print(f"ERROR: {exc}", file=sys.stderr)
         else:
             previous(exc_type, exc, tb)
 
     hook.shows_depth_wm_errors = True
     sys.excepthook = hook
+
+
+def end_progress_lines() -> None:
+    """Close every open tqdm progress bar, so that what is printed next (an `ERROR: ...` line) starts a
+    line of its own instead of running on after a half-drawn bar. A closed bar ends its line ("\n", or
+    "\r" after clearing itself)."""
+    import contextlib
+    import sys
+
+    std = sys.modules.get("tqdm.std")
+    if std is None:  # no bar was ever made
+        return
+    for bar in list(getattr(std.tqdm, "_instances", ())):
+        with contextlib.suppress(Exception):
+            bar.close()
