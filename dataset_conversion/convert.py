@@ -16,12 +16,16 @@ order with LeRobot's aggregate_datasets and the result is published atomically (
 from __future__ import annotations
 
 import concurrent.futures
+import contextlib
+import ctypes
 import importlib
 import math
 import multiprocessing
 import os
 import queue as queue_mod
 import shutil
+import signal
+import sys
 import time
 from collections import Counter
 from dataclasses import asdict, dataclass, field
@@ -36,6 +40,7 @@ from dataset_conversion.errors import ConversionError
 from dataset_conversion.poses import body_motion, compose, hold_commands, interpolate_poses, planar_actions, relative_to_first
 from dataset_conversion.sources.base import EpisodeSpec, RawEpisode, ReaderOptions
 from lerobot_depth_wm.errors import ConfigError
+from lerobot_depth_wm.safe_write import tree_bytes, writing
 
 SOURCES = {
     "tartanground": "dataset_conversion.sources.tartanground",
@@ -46,6 +51,10 @@ ON_ERROR = ("fail", "skip-episode")
 ACTION_FROM = ("poses", "commands")
 FRAMES_PER_WORKER = 1000  # default parallelism: one worker per this many source frames (up to the core count)
 MIN_IMAGE_SIZE = 32  # smaller frames crash the encoders here (SIGFPE in the 12-bit HEVC path at 16 px)
+# The free-space check before a conversion: at least this fraction of the input's size, and this floor.
+OUTPUT_FRACTION_OF_INPUT = 0.05
+WORKER_STOP_S = 5  # seconds a terminated worker gets to exit before SIGKILL
+MIN_OUTPUT_BYTES = 256 << 10  # meta/ alone is ~100 KiB
 
 
 @dataclass(frozen=True)
@@ -228,6 +237,29 @@ def _init_worker(progress_queue) -> None:
     _PROGRESS = progress_queue
 
 
+def _start_worker(progress_queue) -> None:
+    """Initializer of the worker processes."""
+    import threading
+
+    _init_worker(progress_queue)
+    _die_with_parent()
+    # tqdm's default lock is a multiprocessing RLock (a named semaphore): a worker stopped by a signal could not
+    # release it and multiprocessing's resource tracker would warn about it. The workers draw no bars.
+    tqdm.set_lock(threading.RLock())
+
+
+def _die_with_parent() -> None:
+    """Linux: SIGKILL this worker when the converting process dies (kill -9 included), so that no orphan
+    keeps writing into a staging folder that the next run rebuilds."""
+    if not sys.platform.startswith("linux"):
+        return
+    parent = os.getppid()
+    with contextlib.suppress(OSError, AttributeError):
+        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+    if os.getppid() != parent:  # the parent died before the call
+        os._exit(1)
+
+
 def _report(n: int) -> None:
     if _PROGRESS is not None:
         _PROGRESS.put(n)
@@ -312,6 +344,15 @@ def check_arguments(repo_id: str, *, image_size: int, fps: int | None, val_episo
         raise ConversionError(f"--repo-id: {err}") from None
 
 
+def estimated_output_bytes(input_path: Path) -> int:
+    """A low estimate of what converting `input_path` writes (checked as free space before any work).
+
+    The output is smaller than the input for real logs (full-resolution PNG frames become small videos) and
+    larger for the tiny built-in scenes, so only a small fraction of the input counts, with a floor: the
+    check catches a nearly full disk before any work, a full disk later is caught where it happens."""
+    return max(int(tree_bytes(input_path) * OUTPUT_FRACTION_OF_INPUT), MIN_OUTPUT_BYTES)
+
+
 def _resolve_fps(specs: list[EpisodeSpec], fps: int | None) -> int:
     rates = [s.rate_hz for s in specs if s.rate_hz]
     if fps is not None:
@@ -367,7 +408,42 @@ def convert(
     if val_root is not None:
         W.check_target(val_root, "validation output")
     reader_options = reader_options or ReaderOptions()
+    # One writer per output (a second run on the same --root fails now, naming this one's pid); a full disk
+    # and SIGTERM / SIGHUP end like Ctrl-C: staging removed, one line (lerobot_depth_wm/safe_write.py).
+    with contextlib.ExitStack() as held:
+        targets = [held.enter_context(writing(root, what="--root", staging=W.staging_dir(root)))]
+        if val_root is not None:
+            targets.append(held.enter_context(writing(val_root, what="validation output",
+                                                      staging=W.staging_dir(val_root))))
+        W.check_target(root)  # again, under the lock: another run may have published meanwhile
+        if val_root is not None:
+            W.check_target(val_root, "validation output")
+        summary, outputs = _convert_locked(
+            source, input_path, repo_id, root, val_root, targets, image_size=image_size, fps=fps, val_episodes=val_episodes,
+            on_error=on_error, workers=workers, action_from=action_from, cmd_timeout_s=cmd_timeout_s,
+            reader_options=reader_options, progress=progress, synthetic=synthetic)
 
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    for split, target, rid in outputs:
+        ds_meta = LeRobotDataset(rid, root=target, video_backend=W.VIDEO_BACKEND).meta
+        if split == "train":
+            summary.episodes, summary.frames = ds_meta.total_episodes, ds_meta.total_frames
+        else:
+            summary.val_root, summary.val_repo_id = str(target), rid
+            summary.val_episodes, summary.val_frames = ds_meta.total_episodes, ds_meta.total_frames
+    if push_to_hub:  # lerobot_depth_wm.dataset_hub wraps LeRobot's own push_to_hub (and its Hub error messages)
+        from lerobot_depth_wm.dataset_hub import push_dataset
+
+        for _, target, rid in outputs:
+            push_dataset(LeRobotDataset(rid, root=target, video_backend=W.VIDEO_BACKEND), rid, private=private)
+    summary.seconds = time.perf_counter() - t0
+    return summary
+
+
+def _convert_locked(source, input_path, repo_id, root: Path, val_root: Path | None, targets, *, image_size, fps,
+                    val_episodes, on_error, workers, action_from, cmd_timeout_s, reader_options, progress, synthetic):
+    """The conversion proper, with the output locks held: render (synthetic), read, convert, merge, publish."""
     source_label = source
     if source == "synthetic":
         from dataset_conversion.sources import synthetic as synth
@@ -388,6 +464,8 @@ def convert(
     reader = importlib.import_module(SOURCES[source])
     specs = reader.list_episodes(input_path, reader_options)
     fps = _resolve_fps(specs, fps)
+    for target in targets:  # before any work: a nearly full disk is refused now
+        target.require(estimated_output_bytes(input_path))
     settings = ConvertSettings(source, repo_id, image_size, fps, on_error, action_from, cmd_timeout_s, reader_options)
     held_out = _val_indices(len(specs), val_episodes)
     jobs = [(s, "val" if i in held_out else "train") for i, s in enumerate(specs)]
@@ -441,22 +519,7 @@ def convert(
     finally:
         shutil.rmtree(stage, ignore_errors=True)
 
-    from lerobot.datasets.lerobot_dataset import LeRobotDataset
-
-    for split, target, rid in outputs:
-        ds_meta = LeRobotDataset(rid, root=target, video_backend=W.VIDEO_BACKEND).meta
-        if split == "train":
-            summary.episodes, summary.frames = ds_meta.total_episodes, ds_meta.total_frames
-        else:
-            summary.val_root, summary.val_repo_id = str(target), rid
-            summary.val_episodes, summary.val_frames = ds_meta.total_episodes, ds_meta.total_frames
-    if push_to_hub:  # lerobot_depth_wm.dataset_hub wraps LeRobot's own push_to_hub (and its Hub error messages)
-        from lerobot_depth_wm.dataset_hub import push_dataset
-
-        for _, target, rid in outputs:
-            push_dataset(LeRobotDataset(rid, root=target, video_backend=W.VIDEO_BACKEND), rid, private=private)
-    summary.seconds = time.perf_counter() - t0
-    return summary
+    return summary, outputs
 
 
 def _run_shards(chunks, stage: Path, settings: ConvertSettings, progress: bool, total: int) -> list[dict]:
@@ -469,19 +532,45 @@ def _run_shards(chunks, stage: Path, settings: ConvertSettings, progress: bool, 
             return [result]
         ctx = multiprocessing.get_context("spawn")
         q = ctx.Queue()
-        with concurrent.futures.ProcessPoolExecutor(len(chunks), mp_context=ctx, initializer=_init_worker,
+        with concurrent.futures.ProcessPoolExecutor(len(chunks), mp_context=ctx, initializer=_start_worker,
                                                     initargs=(q,)) as pool:
-            futures = [pool.submit(convert_shard, c, stage / f"shard{k}", settings) for k, c in enumerate(chunks)]
-            while not all(f.done() for f in futures):
-                try:
-                    bar.update(q.get(timeout=0.2))
-                except queue_mod.Empty:
-                    pass
-                failed = [f for f in futures if f.done() and f.exception() is not None]
-                if failed:
-                    pool.shutdown(wait=True, cancel_futures=True)
-                    raise failed[0].exception()
-            bar.update(total - bar.n)
-            return [f.result() for f in futures]
+            try:
+                futures = [pool.submit(convert_shard, c, stage / f"shard{k}", settings) for k, c in enumerate(chunks)]
+                while not all(f.done() for f in futures):
+                    try:
+                        bar.update(q.get(timeout=0.2))
+                    except queue_mod.Empty:
+                        pass
+                    failed = [f for f in futures if f.done() and f.exception() is not None]
+                    if failed:
+                        raise failed[0].exception()
+                bar.update(total - bar.n)
+                return [f.result() for f in futures]
+            except BaseException as err:
+                _stop_workers(pool)  # before the staging folder they write into is removed
+                if isinstance(err, concurrent.futures.BrokenExecutor):
+                    raise ConversionError(
+                        f"A conversion worker process died ({err}); nothing was published. Re-run, or pass "
+                        "--workers 1 to convert in this process and see its own error."
+                    ) from err
+                raise
+            finally:
+                q.close()
+                q.cancel_join_thread()  # a worker killed mid-put must not block or leak the queue's semaphores
     finally:
         bar.close()
+
+
+def _stop_workers(pool: concurrent.futures.ProcessPoolExecutor) -> None:
+    """End the pool's worker processes now (a worker may be in the middle of a long episode)."""
+    processes = list((getattr(pool, "_processes", None) or {}).values())
+    for p in processes:
+        with contextlib.suppress(Exception):
+            p.terminate()
+    for p in processes:
+        with contextlib.suppress(Exception):
+            p.join(WORKER_STOP_S)
+            if p.is_alive():
+                p.kill()
+                p.join(WORKER_STOP_S)
+    pool.shutdown(wait=True, cancel_futures=True)

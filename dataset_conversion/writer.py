@@ -46,6 +46,37 @@ def features(image_size: int) -> dict:
     }
 
 
+IMAGE_WRITER_LOGGER = "lerobot.datasets.image_writer"
+
+
+class _ImageWriteFailures(logging.Filter):
+    """LeRobot's `write_image` logs a failed frame write (e.g. ENOSPC) and carries on, so the episode fails
+    later reading the truncated frame back, with the cause gone. This keeps the first such failure, for
+    EpisodeWriter to raise at once, and drops the log line (the error is reported once, as ours)."""
+
+    def __init__(self):
+        super().__init__()
+        self.failures: list[tuple[str, BaseException]] = []
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        if record.levelno >= logging.ERROR and str(record.msg).startswith("Error writing image") and len(record.args or ()) == 2:
+            self.failures.append((str(record.args[0]), record.args[1]))
+            return False
+        return True
+
+    def raise_first(self) -> None:
+        if not self.failures:
+            return
+        path, err = self.failures[0]
+        self.failures.clear()
+        if isinstance(err, OSError):
+            raise OSError(err.errno, err.strerror, path) from err
+        raise ConversionError(f"{path}: LeRobot could not write this frame ({err}).") from err
+
+
+IMAGE_WRITE_FAILURES = _ImageWriteFailures()
+
+
 @contextlib.contextmanager
 def quiet_encoders():
     """Silence SVT-AV1 banners and libav info lines while encoding (x265 is quietened by its params).
@@ -67,9 +98,12 @@ def quiet_encoders():
     lerobot_logger = logging.getLogger("lerobot")
     old_log = lerobot_logger.level
     lerobot_logger.setLevel(max(old_log, logging.WARNING))
+    image_logger = logging.getLogger(IMAGE_WRITER_LOGGER)
+    image_logger.addFilter(IMAGE_WRITE_FAILURES)
     try:
         yield
     finally:
+        image_logger.removeFilter(IMAGE_WRITE_FAILURES)
         if bars:
             datasets.enable_progress_bars()
         av.logging.set_level(old_level)
@@ -108,6 +142,7 @@ class EpisodeWriter:
         if self.dataset is None:
             self._open()
         self.dataset.add_frame(frame)
+        IMAGE_WRITE_FAILURES.raise_first()  # a frame LeRobot failed to write (full disk): stop here
 
     def save_episode(self) -> None:
         self.dataset.save_episode(parallel_encoding=False)  # parallelism comes from episode workers
@@ -127,6 +162,19 @@ class EpisodeWriter:
         self.dataset.finalize()
         return self.episodes > 0
 
+    def abandon(self) -> None:
+        """After a failure: whether or not finalize() got through, LeRobot's finalize-on-garbage-collection
+        (DatasetWriter / metadata `__del__`) must write nothing later, into a staging folder already removed."""
+        ds = self.dataset
+        if ds is None:
+            return
+        for part, flag in ((ds, "_is_finalized"), (getattr(ds, "writer", None), "_finalized"),
+                           (getattr(ds, "meta", None), "_finalized")):
+            if part is not None:
+                setattr(part, flag, True)
+        with contextlib.suppress(Exception):
+            ds.meta._metadata_buffer.clear()
+
 
 @contextlib.contextmanager
 def closing_on_error(writers):
@@ -138,6 +186,7 @@ def closing_on_error(writers):
         for w in writers:
             with contextlib.suppress(Exception):
                 w.finalize()
+            w.abandon()
         raise
 
 

@@ -681,14 +681,19 @@ def render(
         )
     if out.exists() and any(out.iterdir()):
         raise ConversionError(f"{out}: exists and is not a synthetic rendering; choose an empty raw folder.")
+    from lerobot_depth_wm.safe_write import writing
+
     stage = out.parent / f".{out.name}.partial"
-    shutil.rmtree(stage, ignore_errors=True)
-    stage.mkdir(parents=True)
-    draw = _render_offroad_episode if domain == "offroad" else _render_field_episode
-    for ep in range(n_episodes):
-        draw(stage, ep, settings)
-    (stage / MARKER).write_text(json.dumps(asdict(settings)))
-    if out.exists():
-        out.rmdir()
-    os.rename(stage, out)
+    with writing(out, what="raw folder", staging=stage):  # one renderer per folder; staging removed on failure
+        if marker.is_file() and json.loads(marker.read_text()) == asdict(settings):
+            return out  # rendered by the run that held the lock before us
+        shutil.rmtree(stage, ignore_errors=True)
+        stage.mkdir(parents=True)
+        draw = _render_offroad_episode if domain == "offroad" else _render_field_episode
+        for ep in range(n_episodes):
+            draw(stage, ep, settings)
+        (stage / MARKER).write_text(json.dumps(asdict(settings)))
+        if out.exists():
+            out.rmdir()
+        os.rename(stage, out)
     return out
