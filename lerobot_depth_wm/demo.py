@@ -127,10 +127,13 @@ def configure_demo_parser(parser: argparse.ArgumentParser) -> None:
 
 
 def run_demo(args: argparse.Namespace) -> int:
+    from lerobot_depth_wm.safe_write import output_lock
+
     config = demo_config(args.config, args.quick, args.output_dir)
     output_dir = Path(config["output_dir"])
-    if args.fresh and output_dir.exists():
-        print(f"[demo] --fresh: removing {output_dir}")
-        shutil.rmtree(output_dir)
-    run_demo_pipeline(config, quick=args.quick)
+    with output_lock(output_dir, "--output-dir"):  # one demo per output folder at a time
+        if args.fresh and output_dir.exists():
+            print(f"[demo] --fresh: removing {output_dir}")
+            shutil.rmtree(output_dir)
+        run_demo_pipeline(config, quick=args.quick)
     return 0

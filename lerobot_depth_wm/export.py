@@ -13,6 +13,7 @@ into place when complete, so an interrupted export never leaves a folder that lo
 from __future__ import annotations
 
 import argparse
+import math
 import shutil
 from pathlib import Path
 
@@ -25,6 +26,7 @@ from lerobot_depth_wm.pretrained_files import (
     staging_dir,
     write_marker,
 )
+from lerobot_depth_wm.safe_write import writing
 
 PROCESSOR_PATTERNS = ("policy_preprocessor*", "policy_postprocessor*")
 
@@ -48,9 +50,31 @@ def export_checkpoint(checkpoint_dir: Path, out_dir: Path, overwrite: bool = Fal
     checkpoint_dir = Path(checkpoint_dir)
     source = find_pretrained_dir(checkpoint_dir)
     out_dir = check_output_dir(out_dir, [checkpoint_dir, source], flag="OUT_DIR", overwrite=overwrite)
+    staging = staging_dir(out_dir)
+    # One export per OUT_DIR at a time; a full disk and SIGTERM / SIGHUP end in one line (safe_write.py).
+    with writing(out_dir, what="OUT_DIR", staging=staging) as output:
+        check_output_dir(out_dir, [checkpoint_dir, source], flag="OUT_DIR", overwrite=overwrite)  # again, locked
+        check_pretrained_files(source, merged=False)  # ours and readable, before its size is read from it
+        output.require(export_bytes(source, onnx=onnx))
+        _export_locked(source, out_dir, staging, onnx, aoti, precision, max_autotune, aoti_monitor)
+    return out_dir
+
+
+def export_bytes(source: Path, onnx: bool = False) -> int:
+    """The size of the merged export of pretrained folder `source` (float32 base weights, processors,
+    config), from the weights' header: the free space checked before exporting (the AOTI packages are extra)."""
+    from lerobot_depth_wm.pretrained_files import BRANCH_SUFFIXES, WEIGHTS_FILE, read_safetensors_header
+
+    shapes = read_safetensors_header(source / WEIGHTS_FILE)
+    weights = sum(4 * math.prod(shape) for name, shape in shapes.items() if not name.endswith(BRANCH_SUFFIXES))
+    extra = sum(f.stat().st_size for pattern in PROCESSOR_PATTERNS for f in source.glob(pattern))
+    return weights * (2 if onnx else 1) + extra
+
+
+def _export_locked(source: Path, out_dir: Path, staging: Path, onnx: bool, aoti: bool, precision: str,
+                   max_autotune: bool, aoti_monitor: bool) -> None:
     policy = _load_cpu(source)
     merged = merge_policy(policy)
-    staging = staging_dir(out_dir)
     shutil.rmtree(staging, ignore_errors=True)  # left by an interrupted export
     out_dir.parent.mkdir(parents=True, exist_ok=True)
     try:
@@ -84,7 +108,6 @@ def export_checkpoint(checkpoint_dir: Path, out_dir: Path, overwrite: bool = Fal
         replace_dir(staging, out_dir)
     finally:
         shutil.rmtree(staging, ignore_errors=True)
-    return out_dir
 
 
 def _load_cpu(source: Path):

@@ -32,6 +32,7 @@ from lerobot_depth_wm.pretrained_files import (
     staging_dir,
     write_marker,
 )
+from lerobot_depth_wm.safe_write import writing
 
 
 def stage_checkpoint(
@@ -97,11 +98,18 @@ def pull_pretrained(repo_id: str, *, revision: str | None = None, out_dir: str |
 
     Returns the local folder: `out_dir` when given, else the snapshot in the Hub cache.
     """
+    check_repo_id(repo_id)
+    if out_dir is None:
+        return _pull(repo_id, revision, None)
+    out_dir = check_output_dir(out_dir, [], flag="--out", overwrite=True)  # local problems first, before any request
+    # One pull per --out at a time; a full disk and SIGTERM / SIGHUP end in one line (safe_write.py).
+    with writing(out_dir, what="--out", staging=staging_dir(out_dir)):
+        return _pull(repo_id, revision, check_output_dir(out_dir, [], flag="--out", overwrite=True))
+
+
+def _pull(repo_id: str, revision: str | None, out_dir: Path | None) -> Path:
     from huggingface_hub import HfApi, snapshot_download
 
-    check_repo_id(repo_id)
-    if out_dir is not None:  # local problems first, before any request
-        out_dir = check_output_dir(out_dir, [], flag="--out", overwrite=True)
     with hub_errors("Downloading", repo_id):
         info = HfApi().model_info(repo_id, revision=revision)
         files = {s.rfilename for s in info.siblings or []}

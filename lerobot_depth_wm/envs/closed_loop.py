@@ -13,6 +13,8 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
+import shutil
 import time
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
@@ -27,6 +29,7 @@ from lerobot_depth_wm.envs.goal_reach import ACTION_HIGH, ACTION_LOW
 from lerobot_depth_wm.errors import ConfigError
 from lerobot_depth_wm.eval.stats import mean_estimate
 from lerobot_depth_wm.json_default import json_default
+from lerobot_depth_wm.safe_write import writing
 
 BASELINES = ("random", "zero", "forward", "oracle")
 FORWARD_SPEED = 0.7  # m/s: the middle of the field episodes' 0.5-0.9 m/s
@@ -239,9 +242,19 @@ def markdown_table(results: dict) -> str:
 
 
 def write_results(results: dict, out_dir: Path) -> None:
-    out_dir.mkdir(parents=True, exist_ok=True)
-    (out_dir / "results.json").write_text(json.dumps(results, indent=2, default=json_default))
-    (out_dir / "report.md").write_text("# Closed-loop goal reaching\n\n" + markdown_table(results))
+    """results.json and report.md, written into a hidden `.OUT.partial/` and then moved into `out_dir`."""
+    out_dir = Path(out_dir)
+    stage = out_dir.absolute().parent / f".{out_dir.name}.partial"
+    shutil.rmtree(stage, ignore_errors=True)
+    stage.mkdir(parents=True)
+    try:
+        (stage / "results.json").write_text(json.dumps(results, indent=2, default=json_default))
+        (stage / "report.md").write_text("# Closed-loop goal reaching\n\n" + markdown_table(results))
+        out_dir.mkdir(parents=True, exist_ok=True)
+        for name in ("results.json", "report.md"):
+            os.replace(stage / name, out_dir / name)
+    finally:
+        shutil.rmtree(stage, ignore_errors=True)
 
 
 # ------------------------------------------------------------------------------------------------ CLI
@@ -289,12 +302,13 @@ def run_plan(args: argparse.Namespace) -> int:
                              ("cem_iterations", args.cem_iterations)) if v is not None}
     if "cem_samples" in cem and "cem_elites" not in cem:
         cem["cem_elites"] = max(1, cem["cem_samples"] // 8)
-    results = evaluate_planning(
-        policies, baselines, n_episodes=args.episodes, seed=args.seed, device=args.device, cem_overrides=cem,
-        env_kwargs={"domain": args.domain, "image_size": image_size, "episode_length": args.max_steps},
-    )
     out = Path(args.out)
-    write_results(results, out)
+    with writing(out, what="--out", staging=out.absolute().parent / f".{out.name}.partial"):  # one run per --out
+        results = evaluate_planning(
+            policies, baselines, n_episodes=args.episodes, seed=args.seed, device=args.device, cem_overrides=cem,
+            env_kwargs={"domain": args.domain, "image_size": image_size, "episode_length": args.max_steps},
+        )
+        write_results(results, out)
     print(markdown_table(results))
     print(f"Wrote {out / 'results.json'} and {out / 'report.md'}")
     return 0

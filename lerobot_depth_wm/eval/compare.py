@@ -38,6 +38,7 @@ Config (YAML; relative paths are relative to the working directory):
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
 import shlex
 import subprocess
@@ -240,11 +241,15 @@ def _run_streaming(cmd: list[str], log_file: Path, prefix: str, tail_lines: int 
     with log_file.open("w") as sink, subprocess.Popen(
         cmd, env=dict(os.environ), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, bufsize=1
     ) as proc:
-        for line in proc.stdout:
-            sink.write(line)
-            lines.append(line.rstrip("\n"))
-            if any(word in line for word in ("step:", "Error", "ERROR", "Traceback", "Checkpoint")):
-                print(prefix + line.rstrip("\n"), flush=True)
+        try:
+            for line in proc.stdout:
+                sink.write(line)
+                lines.append(line.rstrip("\n"))
+                if any(word in line for word in ("step:", "Error", "ERROR", "Traceback", "Checkpoint")):
+                    print(prefix + line.rstrip("\n"), flush=True)
+        except BaseException:  # SIGTERM / Ctrl-C of compare: the training run stops too (its checkpoints stay)
+            proc.terminate()
+            raise
     return proc.returncode, "\n".join(lines[-tail_lines:])
 
 
@@ -363,5 +368,9 @@ def configure_compare_parser(parser: argparse.ArgumentParser) -> None:
 
 
 def run_compare(args: argparse.Namespace) -> int:
-    run_comparison(args.config, dry_run=args.dry_run)
+    from lerobot_depth_wm.safe_write import output_lock
+
+    config = load_config(args.config)
+    with contextlib.nullcontext() if args.dry_run else output_lock(config["output_dir"], "output_dir"):  # one per output_dir
+        run_comparison(config, dry_run=args.dry_run)
     return 0

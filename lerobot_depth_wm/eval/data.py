@@ -435,8 +435,12 @@ class LatentCache:
         if path is not None:
             path.parent.mkdir(parents=True, exist_ok=True)
             tmp = path.with_suffix(f".tmp{os.getpid()}.npy")
-            np.save(tmp, value)
-            os.replace(tmp, path)
+            try:
+                np.save(tmp, value)
+                os.replace(tmp, path)
+            except BaseException:
+                tmp.unlink(missing_ok=True)  # a full disk or a signal leaves no half-written file
+                raise
 
 
 def encode_dataset(

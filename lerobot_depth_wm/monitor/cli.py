@@ -13,6 +13,9 @@ import argparse
 import csv
 import heapq
 import json
+import math
+import os
+import shutil
 import time
 from pathlib import Path
 
@@ -25,6 +28,7 @@ from lerobot_depth_wm.json_default import json_default
 from lerobot_depth_wm.monitor.events import calibrate, find_events
 from lerobot_depth_wm.monitor.online import SurpriseMonitor
 from lerobot_depth_wm.monitor.streams import SOURCES, StreamError, detect_source, open_stream
+from lerobot_depth_wm.safe_write import writing
 
 THUMBNAIL_PX = 96
 KEPT_THUMBNAILS = 64  # the most surprising frames kept as thumbnails (bounded memory)
@@ -108,9 +112,27 @@ def monitor_source(
     max_autotune: bool = True,
     log=print,
 ) -> dict:
-    """Monitor `source` with `policy`; writes the outputs to `out_dir` and returns the events.json content."""
-    if not 0 < percentile <= 100 or scale <= 0:
-        raise ConfigError(f"--percentile must be in (0, 100] and --scale > 0; got {percentile}, {scale}.")
+    """Monitor `source` with `policy`; writes the outputs to `out_dir` and returns the events.json content.
+
+    The outputs are written into a hidden `.OUT.partial/` and moved into `out_dir` when all three are
+    complete; one monitor run per `out_dir` at a time (lerobot_depth_wm/safe_write.py)."""
+    finite = all(math.isfinite(v) for v in (percentile, scale, calibrate_seconds))
+    if not finite or not 0 < percentile <= 100 or scale <= 0 or calibrate_seconds <= 0:
+        raise ConfigError(f"--percentile must be in (0, 100], --scale and --calibrate-seconds finite and > 0; got "
+                          f"{percentile}, {scale}, {calibrate_seconds}.")
+    out = Path(out_dir)
+    stage = out.absolute().parent / f".{out.name}.partial"
+    with writing(out, what="--out", staging=stage):
+        return _monitor_locked(policy, source, out, stage, source_type=source_type, reference=reference,
+                               reference_episodes=reference_episodes, episodes=episodes, percentile=percentile,
+                               scale=scale, calibrate_seconds=calibrate_seconds, merge_gap=merge_gap,
+                               top_events=top_events, fps=fps, reader_options=reader_options, action_from=action_from,
+                               device=device, compile=compile, precision=precision, max_autotune=max_autotune, log=log)
+
+
+def _monitor_locked(policy, source, out: Path, stage: Path, *, source_type, reference, reference_episodes, episodes,
+                    percentile, scale, calibrate_seconds, merge_gap, top_events, fps, reader_options, action_from,
+                    device, compile, precision, max_autotune, log) -> dict:
     monitor = SurpriseMonitor(policy, device, compile=compile, precision=precision, max_autotune=max_autotune)
     if monitor.compiled_step is not None:
         step = monitor.compiled_step
@@ -141,9 +163,9 @@ def monitor_source(
     seconds = stream_seconds(stamps, run["fps"])
     rtf = seconds / max(run["wall_s"], 1e-9)
 
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    with (out / "surprise.csv").open("w", newline="") as fh:
+    shutil.rmtree(stage, ignore_errors=True)
+    stage.mkdir(parents=True)
+    with (stage / "surprise.csv").open("w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(["stamp_ns", "time_s", "episode", "frame", "surprise", "threshold", "flag"])
         for i, (st, s) in enumerate(zip(stamps, surprise)):
@@ -155,8 +177,12 @@ def monitor_source(
         "n_flagged": int(flags.sum()), "stream_seconds": seconds, "wall_seconds": run["wall_s"],
         "real_time_factor": rtf, "events": [e.to_dict() for e in events],
     }
-    (out / "events.json").write_text(json.dumps(summary, indent=2, default=json_default))
-    plot_timeline(out / "timeline.png", run, threshold, events, top_events)
+    (stage / "events.json").write_text(json.dumps(summary, indent=2, default=json_default))
+    plot_timeline(stage / "timeline.png", run, threshold, events, top_events)
+    out.mkdir(parents=True, exist_ok=True)
+    for name in ("surprise.csv", "events.json", "timeline.png"):
+        os.replace(stage / name, out / name)
+    stage.rmdir()
     log(f"{len(events)} events ({int(flags.sum())} of {len(stamps)} frames above the threshold {threshold:.4g}) -> {out}")
     log(f"Real-time factor: {rtf:.1f} ({seconds:.1f} s of stream in {run['wall_s']:.1f} s)")
     return summary
