@@ -6,6 +6,7 @@ import argparse
 
 from dataset_conversion.errors import ConversionError
 from dataset_conversion.sources.base import ReaderOptions
+from lerobot_depth_wm.arg_types import float_in
 
 SOURCE_CHOICES = ("tartanground", "robolog", "rosbag", "synthetic")
 
@@ -33,11 +34,11 @@ def configure_convert_parser(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--image-size", type=int, default=224, help="square output side in pixels (centred crop, then "
                    "INTER_AREA for RGB, nearest for depth). Default 224")
     g.add_argument("--fps", type=int, default=None, help="dataset fps; default the source rate. Lower values subsample")
-    g.add_argument("--val-episodes", type=float, default=0, help="hold out N source episodes (>= 1) or a fraction "
+    g.add_argument("--val-episodes", type=float_in(0), default=0, help="hold out N source episodes (>= 1) or a fraction "
                    "(< 1) into <root>_val (repo id <repo-id>_val), spread evenly over the episodes. Default 0")
     g.add_argument("--action-from", choices=("poses", "commands"), default="poses",
                    help="`action` from consecutive poses (default) or from held velocity commands")
-    g.add_argument("--cmd-timeout", type=float, default=0.5,
+    g.add_argument("--cmd-timeout", type=float_in(0, low_open=True), default=0.5,
                    help="seconds a command stays valid under zero-order hold (then 0). Default 0.5")
     g.add_argument("--task", default=None, help="task string for every episode (default: from the source)")
     g = parser.add_argument_group("behaviour")

@@ -3,9 +3,10 @@
 A subcommand module exposes `configure_<name>_parser(parser)` and `run_<name>(args) -> int`; it is imported
 only when its subcommand runs, so `depth-wm --help` stays fast.
 
-Failures end the same way for every subcommand: a DepthWMError and a signal each print one `ERROR: ...`
-line on a line of its own (open progress bars are closed first), with exit status 1 and 128 + the signal
-number (SIGINT, SIGTERM and SIGHUP alike: lerobot_depth_wm/safe_write.py).
+Failures end the same way for every subcommand: a DepthWMError, a float flag outside its range
+(lerobot_depth_wm/arg_types.py) and a signal each print one `ERROR: ...` line on a line of its own (open
+progress bars are closed first), with exit status 1, 1 and 128 + the signal number (SIGINT, SIGTERM and
+SIGHUP alike: lerobot_depth_wm/safe_write.py).
 """
 
 from __future__ import annotations
@@ -31,6 +32,22 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
 }
 
 
+class DepthWMParser(argparse.ArgumentParser):
+    """argparse, with a float flag's bad value (arg_types.FlagValueError) reported as a usage line and one
+    `ERROR: --flag VALUE: reason` line, exit status 1; argparse's other errors are unchanged."""
+
+    def error(self, message):
+        from lerobot_depth_wm.arg_types import FlagValueError
+
+        err = sys.exc_info()[1]  # argparse calls error() while handling the ArgumentError it raised
+        cause = getattr(err, "__context__", None)
+        if isinstance(err, argparse.ArgumentError) and isinstance(cause, FlagValueError):
+            print(f"usage: {self.prog} ... (`{self.prog} --help` lists every flag)", file=sys.stderr)
+            print(f"ERROR: {err.argument_name} {cause.text}: {cause.reason}", file=sys.stderr)
+            self.exit(1)
+        super().error(message)
+
+
 def _module_for(argv: list[str]):
     """Import only the module of the subcommand being run (others stay unimported)."""
     for arg in argv:
@@ -40,7 +57,7 @@ def _module_for(argv: list[str]):
 
 
 def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = DepthWMParser(
         prog="depth-wm",
         description="Depth-regularized JEPA world models for LeRobot. Run `depth-wm SUBCOMMAND --help` for details.",
     )

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 
+from lerobot_depth_wm.arg_types import float_in
 from lerobot_depth_wm.errors import ConfigError
 from lerobot_depth_wm.eval.geometry import GeometrySettings
 from lerobot_depth_wm.eval.rollout import RolloutSettings
@@ -55,7 +56,7 @@ def configure_eval_parser(parser: argparse.ArgumentParser) -> None:
                       help="dataset NAME the VO probe is fit on (its training episodes); the probe is then tested on "
                            "that dataset's held-out episodes and on every other dataset. Default: each dataset's own "
                            "episode split.")
-    what.add_argument("--probe-test-fraction", type=float, default=0.2,
+    what.add_argument("--probe-test-fraction", type=float_in(0, 1, low_open=True, high_open=True), default=0.2,
                       help="fraction of episodes held out from VO-probe training.")
     what.add_argument("--vo-gap", type=int, default=1, metavar="K",
                       help="VO probe pairs are frames t and t+K of one episode; the target is the camera motion "
@@ -70,8 +71,8 @@ def configure_eval_parser(parser: argparse.ArgumentParser) -> None:
                       help="at most this many surprise clips per dataset (seeded subset; 0 = all).")
     what.add_argument("--teleport-min-gap", type=int, default=DEFAULTS_S.teleport_min_gap,
                       help="teleportation: the substituted frame is at least this many frames away in the episode.")
-    what.add_argument("--brightness-delta", type=float, default=DEFAULTS_S.brightness_delta,
-                      help="brightness jump added to (or, for bright frames, subtracted from) the target frame, in [0, 1].")
+    what.add_argument("--brightness-delta", type=float_in(0, 1, low_open=True), default=DEFAULTS_S.brightness_delta,
+                      help="brightness jump added to (or, for bright frames, subtracted from) the target frame, in (0, 1].")
     what.add_argument("--color-permutation", default=",".join(map(str, DEFAULTS_S.color_permutation)),
                       help="colour swap: channel order of the target frame (a permutation moving every channel).")
     what.add_argument("--geometry-max-points", type=int, default=DEFAULTS_G.max_points,

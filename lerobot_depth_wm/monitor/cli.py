@@ -23,6 +23,7 @@ import cv2
 import numpy as np
 from tqdm import tqdm
 
+from lerobot_depth_wm.arg_types import float_in
 from lerobot_depth_wm.errors import ConfigError
 from lerobot_depth_wm.json_default import json_default
 from lerobot_depth_wm.monitor.events import calibrate, find_events
@@ -203,9 +204,9 @@ def configure_monitor_parser(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--reference", default=None, metavar="DATASET",
                         help="LeRobotDataset (folder or repo id) of plausible data to calibrate the threshold on.")
     parser.add_argument("--reference-episodes", default=None, help="comma-separated episodes of the reference (default all).")
-    parser.add_argument("--percentile", type=float, default=99.0, help="threshold percentile of plausible surprise (default 99).")
-    parser.add_argument("--scale", type=float, default=1.0, help="threshold = scale x percentile (default 1.0).")
-    parser.add_argument("--calibrate-seconds", type=float, default=10.0,
+    parser.add_argument("--percentile", type=float_in(0, 100, low_open=True), default=99.0, help="threshold percentile of plausible surprise (default 99).")
+    parser.add_argument("--scale", type=float_in(0, low_open=True), default=1.0, help="threshold = scale x percentile (default 1.0).")
+    parser.add_argument("--calibrate-seconds", type=float_in(0, low_open=True), default=10.0,
                         help="without --reference: calibrate on the stream's first seconds, never flagged (default 10).")
     parser.add_argument("--merge-gap", type=int, default=2, help="flagged frames at most this many frames apart form one event.")
     parser.add_argument("--top-events", type=int, default=6, help="thumbnails of the top events in timeline.png (default 6).")
