@@ -40,6 +40,7 @@ from dataset_conversion.errors import ConversionError
 from dataset_conversion.poses import body_motion, compose, hold_commands, interpolate_poses, planar_actions, relative_to_first
 from dataset_conversion.sources.base import EpisodeSpec, RawEpisode, ReaderOptions
 from lerobot_depth_wm.errors import ConfigError
+from lerobot_depth_wm.integrity import write_manifest
 from lerobot_depth_wm.safe_write import tree_bytes, writing
 
 SOURCES = {
@@ -508,6 +509,7 @@ def _convert_locked(source, input_path, repo_id, root: Path, val_root: Path | No
                 "depth": depth_io.depth_convention(),
                 "episodes": records,
             })
+            write_manifest(out)  # last: the size and SHA-256 of every file, checked by every reader
             built[split] = (out, target, len(records))
         # Publish: validation first, so a complete training dataset implies its validation set is complete too.
         for split in ("val", "train"):

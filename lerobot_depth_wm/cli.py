@@ -29,6 +29,8 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "plan": ("lerobot_depth_wm.envs.closed_loop", "closed-loop goal reaching: policies vs random / zero / forward / oracle baselines"),
     "push": ("lerobot_depth_wm.hub", "upload a merged export (or checkpoint, merged on the fly) to the Hub"),
     "pull": ("lerobot_depth_wm.hub", "download a pretrained depth_lewm policy from the Hub"),
+    "verify": ("lerobot_depth_wm.integrity", "check a converted dataset against its manifest: every damaged file, "
+               "non-finite value and undecodable video"),
 }
 
 

@@ -32,6 +32,7 @@ from lerobot.datasets.streaming_dataset import StreamingLeRobotDataset
 from torch import Tensor
 
 from lerobot_depth_wm.errors import ConfigError
+from lerobot_depth_wm.integrity import check_training_data
 
 DEPTH_UNIT_WHEN_STREAMING = "mm"  # LeRobot 0.6.1's factory does not pass depth_output_unit when streaming
 TIMESTAMP_TOLERANCE_S = 1e-4
@@ -159,6 +160,7 @@ def _preflight(make_dataset):
     def wrapper(cfg):
         if getattr(cfg.policy, "type", None) != "depth_lewm":
             return make_dataset(cfg)
+        check_training_data(cfg)  # the dataset's files against its manifest, before any step (integrity.py)
         _start_run(cfg)
         if not cfg.dataset.streaming:
             return make_dataset(cfg)

@@ -178,11 +178,18 @@ class EvalDataset:
                 yield rows, frames
 
 
-def load_dataset(source: Source, image_key: str = RGB_KEY) -> EvalDataset:
-    """Open a LeRobotDataset (local folder or Hub repo id at its revision) and read its numeric columns."""
+def load_dataset(source: Source, image_key: str = RGB_KEY, what: str | None = None) -> EvalDataset:
+    """Open a LeRobotDataset (local folder or Hub repo id at its revision) and read its numeric columns.
+
+    The files read (meta, data, the `image_key` video) are checked first against the converter's manifest,
+    for finite numbers and, without a manifest, for decodable video (lerobot_depth_wm/integrity.py).
+    """
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
+    from lerobot_depth_wm.integrity import check_dataset
+
     quiet_torchcodec_probe()
+    what = what or f"--dataset {source.name}"
     try:
         if source.is_local:
             info = Path(source.location) / "meta" / "info.json"
@@ -191,11 +198,13 @@ def load_dataset(source: Source, image_key: str = RGB_KEY) -> EvalDataset:
                     f"--dataset {source.name}={source.location}: no meta/info.json; this is not a LeRobotDataset "
                     "folder. Convert your data with `depth-wm convert` first."
                 )
+            check_dataset(source.location, video_keys=[image_key], what=what)
             repo_id = json.loads(info.read_text()).get("repo_id") or f"local/{source.name}"
             ds = LeRobotDataset(repo_id, root=source.location, video_backend=DEFAULT_VIDEO_BACKEND)
         else:
             ds = LeRobotDataset(source.location, revision=source.revision, video_backend=DEFAULT_VIDEO_BACKEND)
-    except EvalDataError:
+            check_dataset(ds.root, video_keys=[image_key], what=what, hub=True)
+    except DepthWMError:
         raise
     except Exception as err:
         where = source.location if source.is_local else f"{source.location}@{source.revision or 'main'}"

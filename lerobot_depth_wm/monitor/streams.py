@@ -106,7 +106,7 @@ def _reader_stream(kind: str, source: str, fps: int | None, options, action_from
 def _dataset_stream(source: str, episodes: list[int] | None) -> Stream:
     from lerobot_depth_wm.eval.data import load_dataset, parse_source
 
-    data = load_dataset(parse_source(f"stream={source}", what="SOURCE"))
+    data = load_dataset(parse_source(f"stream={source}", what="SOURCE"), what="dataset")
     present = np.unique(data.episode_index)
     chosen = set(present.tolist()) if episodes is None else set(episodes)
     bad = sorted(chosen - set(present.tolist()))
