@@ -9,6 +9,7 @@ never overwritten. A staging folder left by an interrupted run is deleted and re
 from __future__ import annotations
 
 import contextlib
+import errno
 import json
 import logging
 import os
@@ -47,6 +48,7 @@ def features(image_size: int) -> dict:
 
 
 IMAGE_WRITER_LOGGER = "lerobot.datasets.image_writer"
+NEARLY_FULL_BYTES = 64 << 10  # a write error with less than this free on the output's filesystem is ENOSPC
 
 
 class _ImageWriteFailures(logging.Filter):
@@ -139,15 +141,35 @@ class EpisodeWriter:
         )
 
     def add_frame(self, frame: dict) -> None:
-        if self.dataset is None:
-            self._open()
-        self.dataset.add_frame(frame)
-        IMAGE_WRITE_FAILURES.raise_first()  # a frame LeRobot failed to write (full disk): stop here
+        with self._full_disk_as_oserror():
+            if self.dataset is None:
+                self._open()
+            self.dataset.add_frame(frame)
+            IMAGE_WRITE_FAILURES.raise_first()  # a frame LeRobot failed to write (full disk): stop here
 
     def save_episode(self) -> None:
-        self.dataset.save_episode(parallel_encoding=False)  # parallelism comes from episode workers
+        with self._full_disk_as_oserror():
+            self.dataset.save_episode(parallel_encoding=False)  # parallelism comes from episode workers
         self.episodes += 1
         self.frames = self.dataset.meta.total_frames
+
+    @contextlib.contextmanager
+    def _full_disk_as_oserror(self):
+        """PIL's TIFF writer can leave a short depth frame on a full disk without raising, and LeRobot then
+        fails reading it back ("image file is truncated"), the cause gone: a library error while the
+        filesystem is (nearly) full is raised as the ENOSPC it is, before the staging folder is removed."""
+        try:
+            yield
+        except ConversionError:
+            raise
+        except Exception as err:
+            from lerobot_depth_wm.safe_write import disk_full_cause, free_bytes, human_bytes
+
+            free = free_bytes(self.root)
+            if disk_full_cause(err) is None and free < NEARLY_FULL_BYTES:
+                raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC),
+                              f"{self.root} ({human_bytes(free)} free when {type(err).__name__}: {err})") from err
+            raise
 
     def discard_episode(self) -> None:
         """Drop the frames buffered for an episode that failed half-way (--on-error skip-episode)."""
