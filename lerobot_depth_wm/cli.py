@@ -76,9 +76,10 @@ def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     args = build_parser(argv).parse_args(argv)
     module = importlib.import_module(SUBCOMMANDS[args.command][0])
-    from lerobot_depth_wm.safe_write import signals_as_interrupt
+    from lerobot_depth_wm import safe_write
 
-    with signals_as_interrupt():
+    safe_write.COMMAND = f"depth-wm {args.command}"  # named to a second writer of the same output
+    with safe_write.signals_as_interrupt():
         try:
             return int(getattr(module, f"run_{args.command}")(args) or 0)
         except DepthWMError as err:

@@ -137,7 +137,12 @@ def _holder(path: Path) -> str:
     return "pid unknown"
 
 
+COMMAND: str | None = None  # what holds a lock, for the second writer's message (set by depth-wm's main)
+
+
 def _command() -> str:
+    if COMMAND:
+        return COMMAND
     name = Path(sys.argv[0]).name if sys.argv and sys.argv[0] else "python"
     return " ".join([name, *[a for a in sys.argv[1:2] if not a.startswith("-")]])
 
