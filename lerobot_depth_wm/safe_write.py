@@ -158,6 +158,42 @@ def _make_parents(folder: Path) -> list[Path]:
     return created
 
 
+def _acquire(path: Path, out: Path, what: str, command: str) -> int:
+    """Open and flock `path` (non-blocking); the locked fd. Errors are one-line DepthWMErrors."""
+    fd = None
+    try:
+        while True:  # the file may be removed by its releasing holder between our open and our flock: retry
+            fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                raise OutputBusyError(
+                    f"{what} {out} is being written by another process ({_holder(path)}). Wait for it to finish or "
+                    "choose another output; nothing was written."
+                ) from None
+            try:
+                same = os.fstat(fd).st_ino == os.stat(path).st_ino
+            except FileNotFoundError:
+                same = False
+            if same:
+                break
+            os.close(fd)
+            fd = None
+        os.ftruncate(fd, 0)
+        os.write(fd, f"{os.getpid()} {command}\n".encode())
+        return fd
+    except BaseException as err:
+        if fd is not None:
+            os.close(fd)
+        if not isinstance(err, OSError):
+            raise
+        if err.errno in DISK_FULL_ERRNOS:
+            raise DiskFullError(f"{what} {out}: no space left to create its lock file {path} "
+                                f"({human_bytes(free_bytes(path.parent))} free). Free space; nothing was written.") from err
+        raise DepthWMError(f"{what} {out}: cannot create its lock file {path} ({err.strerror}). Choose a writable "
+                           "folder; nothing was written.") from err
+
+
 @contextlib.contextmanager
 def output_lock(out: str | Path, what: str = "output", command: str | None = None) -> Iterator[Path]:
     """Hold the exclusive lock of output folder `out` (OutputBusyError at once if another process has it).
@@ -179,29 +215,8 @@ def output_lock(out: str | Path, what: str = "output", command: str | None = Non
     except OSError as err:
         raise DepthWMError(f"{what} {out}: cannot create {path.parent} ({err.strerror}). Choose a writable folder; "
                            "nothing was written.") from err
-    fd = None
     try:
-        while True:  # the file may be removed by its releasing holder between our open and our flock: retry
-            fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
-            try:
-                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-            except BlockingIOError:
-                os.close(fd)
-                fd = None
-                raise OutputBusyError(
-                    f"{what} {out} is being written by another process ({_holder(path)}). Wait for it to finish or "
-                    "choose another output; nothing was written."
-                ) from None
-            try:
-                same = os.fstat(fd).st_ino == os.stat(path).st_ino
-            except FileNotFoundError:
-                same = False
-            if same:
-                break
-            os.close(fd)
-            fd = None
-        os.ftruncate(fd, 0)
-        os.write(fd, f"{os.getpid()} {command or _command()}\n".encode())
+        fd = _acquire(path, out, what, command or _command())
         _HELD[key] = 1
         try:
             yield path
@@ -209,14 +224,8 @@ def output_lock(out: str | Path, what: str = "output", command: str | None = Non
             del _HELD[key]
             with contextlib.suppress(OSError):
                 os.unlink(path)  # while still locked: a waiter that opened it sees another inode and retries
-    except OSError as err:
-        if err.errno in DISK_FULL_ERRNOS or disk_full_cause(err):
-            raise DiskFullError(f"{what} {out}: no space left to create its lock file {path} "
-                                f"({human_bytes(free_bytes(path.parent))} free). Free space; nothing was written.") from err
-        raise
-    finally:
-        if fd is not None:
             os.close(fd)  # releases the flock
+    finally:
         for folder in created:
             with contextlib.suppress(OSError):
                 folder.rmdir()  # only if still empty (nothing was written)
