@@ -53,6 +53,7 @@ class Problem:
 
     path: str
     what: str
+    changed: bool = False  # differs from the manifest (rather than, e.g., non-finite as written)
 
     def __str__(self) -> str:
         return f"{self.path}: {self.what}"
@@ -147,17 +148,18 @@ def _hash_problems(root: Path, manifest: dict, wanted: Callable[[str], bool], re
             continue
         path = root / rel
         if not path.is_file():
-            problems.append(Problem(rel, "missing (the manifest lists it)"))
+            problems.append(Problem(rel, "missing (the manifest lists it)", True))
             continue
         size = path.stat().st_size
         if size != entry["size"]:
-            problems.append(Problem(rel, f"{size} bytes where the converter wrote {entry['size']}"))
+            problems.append(Problem(rel, f"{size} bytes where the converter wrote {entry['size']}", True))
         elif sha256_file(path) != entry["sha256"]:
-            problems.append(Problem(rel, "content differs from what the converter wrote (SHA-256 mismatch)"))
+            problems.append(Problem(rel, "content differs from what the converter wrote (SHA-256 mismatch)", True))
     folders = list(read_by_glob)
     for rel in _dataset_files(root):
         if rel not in manifest and _under(rel, folders) and wanted(rel):
-            problems.append(Problem(rel, "not written by the converter (not in the manifest), and LeRobot would read it"))
+            problems.append(Problem(rel, "not written by the converter (not in the manifest), and LeRobot would read it",
+                                    True))
     return problems
 
 
@@ -261,9 +263,10 @@ def dataset_problems(root: str | Path, *, video_keys: Iterable[str] | None = Non
     manifest = load_manifest(root)
     try:
         info = _info(root)
-    except (OSError, ValueError) as err:
-        return [Problem("meta/info.json", f"unreadable ({err})")], manifest is not None
-    all_video = [k for k, f in info["features"].items() if f.get("dtype") == "video"]
+        all_video = [k for k, f in info["features"].items() if f.get("dtype") == "video"]
+    except (OSError, ValueError, KeyError, TypeError, AttributeError) as err:
+        return [Problem("meta/info.json", f"unreadable ({type(err).__name__}: {err})", manifest is not None)], \
+            manifest is not None
     keys = all_video if video_keys is None else [k for k in video_keys if k in all_video]
     problems: list[Problem] = []
     if manifest is not None and thorough:
@@ -273,7 +276,7 @@ def dataset_problems(root: str | Path, *, video_keys: Iterable[str] | None = Non
         problems += meta_problems
         if meta_problems:  # the episode table cannot be trusted to say which files hold what
             wanted = lambda rel: _under(rel, ["data", *(f"videos/{k}" for k in keys)])  # noqa: E731
-        else:
+        else:  # the episode table is as written: it says which video files the chosen episodes are in
             videos = {rel for k in keys for rel in _video_files(root, info, k, episodes)}
             wanted = lambda rel: _under(rel, ["data"]) or rel in videos or (  # noqa: E731
                 episodes is None and _under(rel, [f"videos/{k}" for k in keys]))
@@ -303,7 +306,7 @@ def check_dataset(root: str | Path, *, video_keys: Iterable[str] | None = None, 
     problems, verified = dataset_problems(root, video_keys=video_keys, episodes=episodes)
     if problems:
         more = f" ({len(problems) - 1} more problem(s))" if len(problems) > 1 else ""
-        changed = " It was changed or damaged after conversion." if verified else ""
+        changed = " It was changed or damaged after conversion." if problems[0].changed else ""
         raise DatasetIntegrityError(f"{what}: {root / problems[0].path}: {problems[0].what}{more}.{changed} "
                                     f"{_fix(root, hub)}; `depth-wm verify {root}` lists every problem.")
     if not verified:
