@@ -9,6 +9,7 @@ never overwritten. A staging folder left by an interrupted run is deleted and re
 from __future__ import annotations
 
 import contextlib
+import errno
 import json
 import logging
 import os
@@ -46,6 +47,38 @@ def features(image_size: int) -> dict:
     }
 
 
+IMAGE_WRITER_LOGGER = "lerobot.datasets.image_writer"
+NEARLY_FULL_BYTES = 64 << 10  # a write error with less than this free on the output's filesystem is ENOSPC
+
+
+class _ImageWriteFailures(logging.Filter):
+    """LeRobot's `write_image` logs a failed frame write (e.g. ENOSPC) and carries on, so the episode fails
+    later reading the truncated frame back, with the cause gone. This keeps the first such failure, for
+    EpisodeWriter to raise at once, and drops the log line (the error is reported once, as ours)."""
+
+    def __init__(self):
+        super().__init__()
+        self.failures: list[tuple[str, BaseException]] = []
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        if record.levelno >= logging.ERROR and str(record.msg).startswith("Error writing image") and len(record.args or ()) == 2:
+            self.failures.append((str(record.args[0]), record.args[1]))
+            return False
+        return True
+
+    def raise_first(self) -> None:
+        if not self.failures:
+            return
+        path, err = self.failures[0]
+        self.failures.clear()
+        if isinstance(err, OSError):
+            raise OSError(err.errno, err.strerror, path) from err
+        raise ConversionError(f"{path}: LeRobot could not write this frame ({err}).") from err
+
+
+IMAGE_WRITE_FAILURES = _ImageWriteFailures()
+
+
 @contextlib.contextmanager
 def quiet_encoders():
     """Silence SVT-AV1 banners and libav info lines while encoding (x265 is quietened by its params).
@@ -67,9 +100,12 @@ def quiet_encoders():
     lerobot_logger = logging.getLogger("lerobot")
     old_log = lerobot_logger.level
     lerobot_logger.setLevel(max(old_log, logging.WARNING))
+    image_logger = logging.getLogger(IMAGE_WRITER_LOGGER)
+    image_logger.addFilter(IMAGE_WRITE_FAILURES)
     try:
         yield
     finally:
+        image_logger.removeFilter(IMAGE_WRITE_FAILURES)
         if bars:
             datasets.enable_progress_bars()
         av.logging.set_level(old_level)
@@ -105,14 +141,35 @@ class EpisodeWriter:
         )
 
     def add_frame(self, frame: dict) -> None:
-        if self.dataset is None:
-            self._open()
-        self.dataset.add_frame(frame)
+        with self._full_disk_as_oserror():
+            if self.dataset is None:
+                self._open()
+            self.dataset.add_frame(frame)
+            IMAGE_WRITE_FAILURES.raise_first()  # a frame LeRobot failed to write (full disk): stop here
 
     def save_episode(self) -> None:
-        self.dataset.save_episode(parallel_encoding=False)  # parallelism comes from episode workers
+        with self._full_disk_as_oserror():
+            self.dataset.save_episode(parallel_encoding=False)  # parallelism comes from episode workers
         self.episodes += 1
         self.frames = self.dataset.meta.total_frames
+
+    @contextlib.contextmanager
+    def _full_disk_as_oserror(self):
+        """PIL's TIFF writer can leave a short depth frame on a full disk without raising, and LeRobot then
+        fails reading it back ("image file is truncated"), the cause gone: a library error while the
+        filesystem is (nearly) full is raised as the ENOSPC it is, before the staging folder is removed."""
+        try:
+            yield
+        except ConversionError:
+            raise
+        except Exception as err:
+            from lerobot_depth_wm.safe_write import disk_full_cause, free_bytes, human_bytes
+
+            free = free_bytes(self.root)
+            if disk_full_cause(err) is None and free < NEARLY_FULL_BYTES:
+                raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC),
+                              f"{self.root} ({human_bytes(free)} free when {type(err).__name__}: {err})") from err
+            raise
 
     def discard_episode(self) -> None:
         """Drop the frames buffered for an episode that failed half-way (--on-error skip-episode)."""
@@ -127,6 +184,19 @@ class EpisodeWriter:
         self.dataset.finalize()
         return self.episodes > 0
 
+    def abandon(self) -> None:
+        """After a failure: whether or not finalize() got through, LeRobot's finalize-on-garbage-collection
+        (DatasetWriter / metadata `__del__`) must write nothing later, into a staging folder already removed."""
+        ds = self.dataset
+        if ds is None:
+            return
+        for part, flag in ((ds, "_is_finalized"), (getattr(ds, "writer", None), "_finalized"),
+                           (getattr(ds, "meta", None), "_finalized")):
+            if part is not None:
+                setattr(part, flag, True)
+        with contextlib.suppress(Exception):
+            ds.meta._metadata_buffer.clear()
+
 
 @contextlib.contextmanager
 def closing_on_error(writers):
@@ -138,6 +208,7 @@ def closing_on_error(writers):
         for w in writers:
             with contextlib.suppress(Exception):
                 w.finalize()
+            w.abandon()
         raise
 
 

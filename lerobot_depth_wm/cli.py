@@ -2,15 +2,21 @@
 
 A subcommand module exposes `configure_<name>_parser(parser)` and `run_<name>(args) -> int`; it is imported
 only when its subcommand runs, so `depth-wm --help` stays fast.
+
+Failures end the same way for every subcommand: a DepthWMError, a float flag outside its range
+(lerobot_depth_wm/arg_types.py) and a signal each print one `ERROR: ...` line on a line of its own (open
+progress bars are closed first), with exit status 1, 1 and 128 + the signal number (SIGINT, SIGTERM and
+SIGHUP alike: lerobot_depth_wm/safe_write.py).
 """
 
 from __future__ import annotations
 
 import argparse
 import importlib
+import signal
 import sys
 
-from lerobot_depth_wm.errors import DepthWMError
+from lerobot_depth_wm.errors import DepthWMError, end_progress_lines
 
 # name -> (module, one-line help)
 SUBCOMMANDS: dict[str, tuple[str, str]] = {
@@ -24,7 +30,25 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "plan": ("lerobot_depth_wm.envs.closed_loop", "closed-loop goal reaching: policies vs random / zero / forward / oracle baselines"),
     "push": ("lerobot_depth_wm.hub", "upload a merged export (or checkpoint, merged on the fly) to the Hub"),
     "pull": ("lerobot_depth_wm.hub", "download a pretrained depth_lewm policy from the Hub"),
+    "verify": ("lerobot_depth_wm.integrity", "check a converted dataset against its manifest: every damaged file, "
+               "non-finite value and undecodable video"),
 }
+
+
+class DepthWMParser(argparse.ArgumentParser):
+    """argparse, with a float flag's bad value (arg_types.FlagValueError) reported as a usage line and one
+    `ERROR: --flag VALUE: reason` line, exit status 1; argparse's other errors are unchanged."""
+
+    def error(self, message):
+        from lerobot_depth_wm.arg_types import FlagValueError
+
+        err = sys.exc_info()[1]  # argparse calls error() while handling the ArgumentError it raised
+        cause = getattr(err, "__context__", None)
+        if isinstance(err, argparse.ArgumentError) and isinstance(cause, FlagValueError):
+            print(f"usage: {self.prog} ... (`{self.prog} --help` lists every flag)", file=sys.stderr)
+            print(f"ERROR: {err.argument_name} {cause.text}: {cause.reason}", file=sys.stderr)
+            self.exit(1)
+        super().error(message)
 
 
 def _module_for(argv: list[str]):
@@ -36,7 +60,7 @@ def _module_for(argv: list[str]):
 
 
 def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = DepthWMParser(
         prog="depth-wm",
         description="Depth-regularized JEPA world models for LeRobot. Run `depth-wm SUBCOMMAND --help` for details.",
     )
@@ -53,14 +77,22 @@ def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     args = build_parser(argv).parse_args(argv)
     module = importlib.import_module(SUBCOMMANDS[args.command][0])
-    try:
-        return int(getattr(module, f"run_{args.command}")(args) or 0)
-    except DepthWMError as err:
-        print(f"ERROR: {err}", file=sys.stderr)
-        return 1
-    except KeyboardInterrupt:
-        print("Interrupted.", file=sys.stderr)
-        return 130
+    from lerobot_depth_wm import safe_write
+
+    safe_write.COMMAND = f"depth-wm {args.command}"  # named to a second writer of the same output
+    with safe_write.signals_as_interrupt():
+        try:
+            return int(getattr(module, f"run_{args.command}")(args) or 0)
+        except DepthWMError as err:
+            end_progress_lines()
+            print(f"ERROR: {err}", file=sys.stderr)
+            return 1
+        except KeyboardInterrupt as err:  # Ctrl-C, SIGTERM, SIGHUP (safe_write.Interrupted)
+            end_progress_lines()
+            signum = getattr(err, "signum", signal.SIGINT)
+            message = getattr(err, "message", None) or f"interrupted by {signal.Signals(signum).name}."
+            print(f"ERROR: {message}", file=sys.stderr)
+            return 128 + signum
 
 
 if __name__ == "__main__":
