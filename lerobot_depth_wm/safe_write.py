@@ -124,8 +124,9 @@ _HELD: dict[str, int] = {}  # lock path -> nesting depth in this process (a comm
 
 
 def lock_path(out: str | Path) -> Path:
-    """`<parent>/.<name>.lock`, beside the `.<name>.partial` staging folder."""
-    out = Path(out).absolute()
+    """`<parent>/.<name>.lock`, beside the `.<name>.partial` staging folder (symlinks resolved, so two
+    spellings of one folder share one lock)."""
+    out = Path(out).resolve()
     return out.parent / f".{out.name}.lock"
 
 

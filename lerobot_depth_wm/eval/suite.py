@@ -346,7 +346,8 @@ def _write_outputs(out_dir: Path, results: dict, raw_surprise, pca, options: Eva
     """Write everything into a staging folder, then move the files into out_dir (nothing half-written)."""
     out_dir.mkdir(parents=True, exist_ok=True)
     stage = out_dir / f".partial-{os.getpid()}"
-    shutil.rmtree(stage, ignore_errors=True)
+    for left in out_dir.glob(".partial-*"):  # this one, or a killed run's (evaluate holds out_dir's lock)
+        shutil.rmtree(left, ignore_errors=True)
     stage.mkdir()
     try:
         written: list[str] = []
