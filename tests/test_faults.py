@@ -242,7 +242,8 @@ def test_a_signal_mid_convert_leaves_nothing_that_looks_complete(sig, workers, l
         # What kill -9 leaves is hidden and never complete; the next run takes the lock and rebuilds it.
         assert set(tree(tmp_path)) - set(before) <= {".out.lock", ".out.partial"} | {
             str(p.relative_to(tmp_path)) for p in stage.rglob("*")}
-        rc, err = run_cli(["convert", "robolog", logs, "--repo-id", "local/x", "--root", root, *CONVERT, "--workers", "1"], capfd)
+        small = write_robolog(tmp_path.parent / f"{tmp_path.name}_small", n_episodes=1, n=6)  # quick to convert
+        rc, err = run_cli(["convert", "robolog", small, "--repo-id", "local/x", "--root", root, *CONVERT, "--workers", "1"], capfd)
         assert rc == 0, err
         assert (root / "meta" / "info.json").is_file() and not stage.exists() and not lock_file(root).exists()
         return
@@ -253,7 +254,7 @@ def test_a_signal_mid_convert_leaves_nothing_that_looks_complete(sig, workers, l
     wait_for(lambda: not any(alive(p) for p in workers_before), "the workers to stop", 20)
 
 
-@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGKILL], ids=["SIGTERM", "SIGKILL"])
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT, signal.SIGKILL], ids=["SIGTERM", "SIGINT", "SIGKILL"])
 def test_a_signal_mid_export_keeps_the_previous_export(sig, policy, tmp_path, capfd):
     out = tmp_path / "merged"
     assert run_cli(["export", policy, out], capfd)[0] == 0
@@ -274,11 +275,12 @@ def test_a_signal_mid_export_keeps_the_previous_export(sig, policy, tmp_path, ca
         assert not (tmp_path / ".merged.partial").exists() and not lock_file(out).exists()
         return
     assert rc == 128 + sig
-    one_error(log.read_text(), "interrupted by SIGTERM", f"OUT_DIR {out}")
+    one_error(log.read_text(), f"interrupted by {signal.Signals(sig).name}", f"OUT_DIR {out}")
     assert after == before
 
 
-def test_sigterm_mid_eval_keeps_the_previous_results(policy, dataset, tmp_path):
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGHUP, signal.SIGKILL], ids=["SIGTERM", "SIGHUP", "SIGKILL"])
+def test_a_signal_mid_eval_keeps_the_previous_results(sig, policy, dataset, tmp_path, capfd):
     out = tmp_path / "eval"
     out.mkdir()
     (out / "results.json").write_text('{"previous": true}')
@@ -286,12 +288,21 @@ def test_sigterm_mid_eval_keeps_the_previous_results(policy, dataset, tmp_path):
     log = tmp_path.parent / f"{tmp_path.name}.log"
     proc = start([*DEPTH_WM, *eval_args(policy, dataset, out), "--overwrite"], log)
     wait_for(lambda: holds_lock(out, proc.pid), "the evaluation to take its lock", proc=proc)
-    proc.send_signal(signal.SIGTERM)  # evaluate() holds the lock from its start: loading, encoding, writing
-    assert proc.wait(60) == 128 + signal.SIGTERM
-    one_error(log.read_text(), "interrupted by SIGTERM", f"--out {out}")
-    after = tree(tmp_path)
-    assert {k: v for k, v in after.items() if not k.startswith("eval/cache")} == before  # cache entries are atomic
-    assert not [k for k in after if ".tmp" in k or ".partial" in k]
+    proc.send_signal(sig)  # evaluate() holds the lock from its start: loading, encoding, writing
+    rc = proc.wait(60)
+    after = {k: v for k, v in tree(tmp_path).items() if not k.startswith("eval/cache/")}  # atomic cache entries
+    assert after.pop("eval/cache", "dir") == "dir"
+    if sig == signal.SIGKILL:  # what it leaves is hidden and incomplete; the previous results are untouched
+        assert rc == -signal.SIGKILL
+        assert {k: v for k, v in after.items() if k != ".eval.lock" and ".partial-" not in k} == before
+        rc, err = run_cli([*eval_args(policy, dataset, out), "--overwrite"], capfd)  # no stale lock
+        assert rc == 0, err
+        assert json.loads((out / "results.json").read_text()).get("previous") is None
+        assert not lock_file(out).exists() and not list(out.glob(".partial-*"))
+        return
+    assert rc == 128 + sig
+    one_error(log.read_text(), f"interrupted by {signal.Signals(sig).name}", f"--out {out}")
+    assert after == before
 
 
 @pytest.mark.slow
