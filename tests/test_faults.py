@@ -346,6 +346,8 @@ def test_two_converts_on_one_root_the_second_fails_at_once(logs, tmp_path, capfd
 
 
 def _second_writer_cases(policy: Path, dataset: Path, tmp: Path) -> list[tuple[str, Path, list[str]]]:
+    (tmp / "run").mkdir()
+    (tmp / "run" / "curves.jsonl").write_text("")  # what `depth-wm curves` checks before writing
     compare_cfg = tmp / "compare.yaml"
     compare_cfg.write_text(json.dumps({
         "output_dir": str(tmp / "cmp"), "datasets": {"field": {"root": str(dataset)}},
@@ -357,10 +359,12 @@ def _second_writer_cases(policy: Path, dataset: Path, tmp: Path) -> list[tuple[s
         ("plan", tmp / "plan", ["plan", "--baselines", "zero", "--episodes", "1", "--max-steps", "2", "--out", tmp / "plan"]),
         ("pull", tmp / "pulled", ["pull", "alice/wm", "--out", tmp / "pulled"]),
         ("compare", tmp / "cmp", ["compare", "--config", compare_cfg]),
+        ("curves", tmp / "curves", ["curves", tmp / "run", "--dataset", f"field={dataset}", "--probe-train", "field",
+                                    "--out", tmp / "curves"]),
     ]
 
 
-@pytest.mark.parametrize("kind", ["export", "eval", "monitor", "plan", "pull", "compare"])
+@pytest.mark.parametrize("kind", ["export", "eval", "monitor", "plan", "pull", "compare", "curves"])
 def test_a_second_writer_of_any_output_fails_at_once_naming_the_first(kind, policy, dataset, tmp_path, capfd):
     """The first writer is a process holding the output's lock as every writing command takes it; the
     second is the real command, which must stop before writing anything (the first's files untouched)."""

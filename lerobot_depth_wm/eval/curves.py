@@ -139,9 +139,12 @@ def run_curves(args: argparse.Namespace) -> int:
     if not train_file.is_file():
         raise ConfigError(f"{train_file} does not exist: is {args.train_dir} a depth_lewm lerobot-train --output_dir?")
     options = EvalOptions(probe_train=args.probe_train, vo_gap=args.vo_gap)
-    rows = heldout_curves(args.train_dir, args.dataset, args.out, options)
-    plot = plot_learning_curves({args.train_dir.name: {"train": read_curves(train_file), "heldout": rows}},
-                                args.out / "curves.png", args.plot_dataset)
+    from lerobot_depth_wm.safe_write import writing
+
+    with writing(args.out, what="--out"):  # one run per --out (its evaluate() re-enters the lock); full disk, signals
+        rows = heldout_curves(args.train_dir, args.dataset, args.out, options)
+        plot = plot_learning_curves({args.train_dir.name: {"train": read_curves(train_file), "heldout": rows}},
+                                    args.out / "curves.png", args.plot_dataset)
     for row in rows:
         print(f"step {row['step']:>6}: VO skill {json.dumps({k: round(v, 3) for k, v in row['vo_skill'].items()})}, "
               f"rank {json.dumps({k: round(v, 1) for k, v in row['effective_rank'].items()})}")
