@@ -230,7 +230,10 @@ def test_a_signal_mid_convert_leaves_nothing_that_looks_complete(sig, workers, l
     proc = start([*DEPTH_WM, "convert", "robolog", logs, "--repo-id", "local/x", "--root", root, *CONVERT,
                   "--workers", workers], tmp_path.parent / f"{tmp_path.name}.log")
     stage = tmp_path / ".out.partial"
-    wait_for(lambda: any(stage.glob("shard*/train/meta/info.json")), "a shard in the staging folder", proc=proc)
+    if workers > 1:  # the workers have started and written a shard
+        wait_for(lambda: any(stage.glob("shard*/train/meta/info.json")), "a shard in the staging folder", proc=proc)
+    else:  # one worker writes its only shard's info.json at its very end: signal at its first file instead
+        wait_for(lambda: any(p.is_file() for p in stage.rglob("*")), "a file in the staging folder", proc=proc)
     workers_before = children(proc.pid)
     proc.send_signal(sig)
     rc = proc.wait(60)
