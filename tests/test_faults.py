@@ -90,10 +90,23 @@ def run_cli(argv: list[str], capfd) -> tuple[int, str]:
     return rc, capfd.readouterr().err
 
 
-def start(cmd: list[str], log: Path, **kwargs) -> subprocess.Popen:
+def _default_signals() -> None:
+    """In the child: SIGINT / SIGHUP / SIGTERM at their defaults, as in a terminal. A suite started under nohup
+    or as a background job inherits them ignored, and an ignored signal stays ignored (by design)."""
+    for sig in (signal.SIGINT, signal.SIGHUP, signal.SIGTERM):
+        signal.signal(sig, signal.SIG_DFL)
+
+
+def start(cmd: list[str], log: Path, preexec_fn=None, **kwargs) -> subprocess.Popen:
+    def child_setup():
+        _default_signals()
+        if preexec_fn is not None:
+            preexec_fn()
+
     log.parent.mkdir(parents=True, exist_ok=True)
     with log.open("w") as sink:
-        return subprocess.Popen([str(c) for c in cmd], stdout=sink, stderr=sink, env=ENV, **kwargs)
+        return subprocess.Popen([str(c) for c in cmd], stdout=sink, stderr=sink, env=ENV,
+                                preexec_fn=child_setup, **kwargs)
 
 
 def wait_for(condition, what: str, timeout: float = 120.0, proc: subprocess.Popen | None = None) -> None:
