@@ -46,7 +46,6 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import hashlib
 import json
 import os
 import shlex
@@ -392,15 +391,10 @@ EVAL_INPUTS = "compare_inputs.json"
 
 def evaluation_inputs(config: dict, exports: dict[str, Path]) -> dict:
     """What an evaluation's numbers depend on: the exported weights (SHA-256), the datasets and the settings."""
-    def digest(path: Path) -> str:
-        h = hashlib.sha256()
-        with path.open("rb") as fh:
-            for block in iter(lambda: fh.read(1 << 20), b""):
-                h.update(block)
-        return h.hexdigest()
+    from lerobot_depth_wm.integrity import sha256_file
 
     return {
-        "exports": {v: digest(Path(p) / "model.safetensors") for v, p in exports.items()},
+        "exports": {v: sha256_file(Path(p) / "model.safetensors") for v, p in exports.items()},
         "datasets": {n: _dataset_source(config["datasets"][n]) for n in config["evaluate"]["datasets"]},
         "evaluate": config["evaluate"],
         "plan": config.get("plan"),
