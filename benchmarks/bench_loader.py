@@ -113,7 +113,7 @@ def main() -> None:
     args = parser.parse_args()
     import torch
 
-    from lerobot_depth_wm.video_backend import quiet_torchcodec_probe
+    from lerobot_depth_wm.common.video_backend import quiet_torchcodec_probe
 
     quiet_torchcodec_probe()
     torch.set_num_threads(1)  # as in a DataLoader worker

@@ -75,8 +75,8 @@ def main() -> None:
             for mode in modes:
                 folder, note = policy, ""
                 if mode == "package":  # `depth-wm export POLICY OUT --aoti-monitor`
-                    from lerobot_depth_wm.aoti_export import package_files
-                    from lerobot_depth_wm.export import export_checkpoint
+                    from lerobot_depth_wm.deploy.aoti_export import package_files
+                    from lerobot_depth_wm.deploy.export import export_checkpoint
                     from lerobot_depth_wm.monitor.online import SurpriseStep
 
                     folder = export_checkpoint(policy, Path(tmp) / f"package{size}", aoti_monitor=True)

@@ -9,7 +9,7 @@ shared machine; the median is printed too).
                      `vit_hf` builds it) in place of ours, and vs the figures recorded with the reference's
                      whole public code on this machine type (REFERENCE below)
   4. deployment      RGB-only encode + predict of one frame, batch 1: PyTorch eager fp32 / bf16, the
-                     compiled bf16 / fp32 step (lerobot_depth_wm/deploy.py; ~2-4 min to compile on 2 cores),
+                     compiled bf16 / fp32 step (lerobot_depth_wm/deploy/compiled_step.py; ~2-4 min to compile on 2 cores),
                      the AOTInductor package of `depth-wm export --aoti` (auto precision; compiled once, its
                      load time printed), ONNX Runtime (the `depth-wm export --onnx` graph), each with its
                      difference to fp32; merged vs vanilla predictor
@@ -41,11 +41,11 @@ from bench_train import CONFIGS, has_amx, load_config, synthetic_batch, sync
 from lerobot.optim import AdamWConfig
 
 from lerobot_depth_wm import DepthLewmPolicy
-from lerobot_depth_wm.aoti_export import load_frame_step, write_frame_step_package
-from lerobot_depth_wm.deploy import compiled_frame_step, max_abs_diff
-from lerobot_depth_wm.export import merge_policy
-from lerobot_depth_wm.onnx_export import FrameStep, export_onnx
-from lerobot_depth_wm.planning import cem_plan
+from lerobot_depth_wm.deploy.aoti_export import load_frame_step, write_frame_step_package
+from lerobot_depth_wm.deploy.compiled_step import compiled_frame_step, max_abs_diff
+from lerobot_depth_wm.deploy.export import merge_policy
+from lerobot_depth_wm.deploy.onnx_export import FrameStep, export_onnx
+from lerobot_depth_wm.model.planner import cem_plan
 
 # The LeWM reference's public code (HF ViT encoder, ARPredictor, SIGReg; 18.03M parameters), measured on
 # this project's 2-core Intel Xeon (AMX), torch 2.11, 2 threads: training samples/s and one-frame latency.

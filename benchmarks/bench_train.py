@@ -25,7 +25,7 @@ from tqdm import tqdm
 from lerobot.configs.types import FeatureType, PolicyFeature
 
 from lerobot_depth_wm import DepthLewmConfig, DepthLewmPolicy
-from lerobot_depth_wm.export import merge_policy
+from lerobot_depth_wm.deploy.export import merge_policy
 from lerobot_depth_wm.model.teacher import cpu_has_amx as has_amx  # AMX tiles: fast bf16 matmuls
 
 CONFIGS = Path(__file__).resolve().parent.parent / "configs"

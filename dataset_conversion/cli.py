@@ -6,7 +6,7 @@ import argparse
 
 from dataset_conversion.errors import ConversionError
 from dataset_conversion.sources.base import ReaderOptions
-from lerobot_depth_wm.arg_types import float_in
+from lerobot_depth_wm.common.arg_types import float_in
 
 SOURCE_CHOICES = ("tartanground", "robolog", "rosbag", "synthetic")
 

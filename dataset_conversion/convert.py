@@ -39,9 +39,9 @@ from dataset_conversion import writer as W
 from dataset_conversion.errors import ConversionError
 from dataset_conversion.poses import body_motion, compose, hold_commands, interpolate_poses, planar_actions, relative_to_first
 from dataset_conversion.sources.base import EpisodeSpec, RawEpisode, ReaderOptions
-from lerobot_depth_wm.errors import ConfigError
-from lerobot_depth_wm.integrity import write_manifest
-from lerobot_depth_wm.safe_write import tree_bytes, writing
+from lerobot_depth_wm.common.errors import ConfigError
+from dataset_conversion.integrity import write_manifest
+from lerobot_depth_wm.common.safe_write import tree_bytes, writing
 
 SOURCES = {
     "tartanground": "dataset_conversion.sources.tartanground",
@@ -317,7 +317,7 @@ def check_arguments(repo_id: str, *, image_size: int, fps: int | None, val_episo
                     workers: int | None, action_from: str, cmd_timeout_s: float) -> None:
     """Every argument, before any file is read or written (the repo ids with the Hub's own rules, with or
     without --push-to-hub, so a later push cannot fail on the name)."""
-    from lerobot_depth_wm.hub_access import check_repo_id
+    from lerobot_depth_wm.hub.access import check_repo_id
 
     if on_error not in ON_ERROR:
         raise ConversionError(f"--on-error {on_error!r}: use one of {ON_ERROR}.")
@@ -410,7 +410,7 @@ def convert(
         W.check_target(val_root, "validation output")
     reader_options = reader_options or ReaderOptions()
     # One writer per output (a second run on the same --root fails now, naming this one's pid); a full disk
-    # and SIGTERM / SIGHUP end like Ctrl-C: staging removed, one line (lerobot_depth_wm/safe_write.py).
+    # and SIGTERM / SIGHUP end like Ctrl-C: staging removed, one line (lerobot_depth_wm/common/safe_write.py).
     with contextlib.ExitStack() as held:
         targets = [held.enter_context(writing(root, what="--root", staging=W.staging_dir(root)))]
         if val_root is not None:
@@ -433,8 +433,8 @@ def convert(
         else:
             summary.val_root, summary.val_repo_id = str(target), rid
             summary.val_episodes, summary.val_frames = ds_meta.total_episodes, ds_meta.total_frames
-    if push_to_hub:  # lerobot_depth_wm.dataset_hub wraps LeRobot's own push_to_hub (and its Hub error messages)
-        from lerobot_depth_wm.dataset_hub import push_dataset
+    if push_to_hub:  # lerobot_depth_wm.hub.datasets wraps LeRobot's own push_to_hub (and its Hub error messages)
+        from lerobot_depth_wm.hub.datasets import push_dataset
 
         for _, target, rid in outputs:
             push_dataset(LeRobotDataset(rid, root=target, video_backend=W.VIDEO_BACKEND), rid, private=private)

@@ -1,6 +1,6 @@
 """The conversion layer's exception: what was wrong, where (file, frame, topic), and how to fix it."""
 
-from lerobot_depth_wm.errors import DepthWMError
+from lerobot_depth_wm.common.errors import DepthWMError
 
 
 class ConversionError(DepthWMError, ValueError):

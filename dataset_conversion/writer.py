@@ -22,7 +22,7 @@ import numpy as np
 from dataset_conversion.depth import depth_encoder_config
 from dataset_conversion.errors import ConversionError
 from dataset_conversion.poses import ACTION_NAMES, DELTA_POSE_NAMES, STATE_NAMES
-from lerobot_depth_wm.json_default import json_default
+from lerobot_depth_wm.common.json_default import json_default
 
 RGB_KEY = "observation.images.rgb"
 DEPTH_KEY = "observation.images.depth"
@@ -163,7 +163,7 @@ class EpisodeWriter:
         except ConversionError:
             raise
         except Exception as err:
-            from lerobot_depth_wm.safe_write import disk_full_cause, free_bytes, human_bytes
+            from lerobot_depth_wm.common.safe_write import disk_full_cause, free_bytes, human_bytes
 
             free = free_bytes(self.root)
             if disk_full_cause(err) is None and free < NEARLY_FULL_BYTES:

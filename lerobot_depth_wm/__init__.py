@@ -8,7 +8,7 @@ schedule and its processor step register with LeRobot when LeRobot's plugin scan
 
 import importlib
 
-from lerobot_depth_wm.video_backend import quiet_torchcodec_probe
+from lerobot_depth_wm.common.video_backend import quiet_torchcodec_probe
 
 quiet_torchcodec_probe()  # before LeRobot's config defaults probe torchcodec (see video_backend.py)
 
@@ -25,7 +25,7 @@ def register() -> None:
     and the checks and PyAV decoding of `--dataset.streaming=true` runs (streaming.py) with LeRobot. Idempotent."""
     for module in (*_EXPORTS.values(), "envs.config"):
         importlib.import_module(f"{__name__}.{module}")
-    importlib.import_module(f"{__name__}.streaming").install()
+    importlib.import_module(f"{__name__}.train.streaming").install()
 
 
 def __getattr__(name: str):

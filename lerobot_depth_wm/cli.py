@@ -4,9 +4,9 @@ A subcommand module exposes `configure_<name>_parser(parser)` and `run_<name>(ar
 only when its subcommand runs, so `depth-wm --help` stays fast.
 
 Failures end the same way for every subcommand: a DepthWMError, a float flag outside its range
-(lerobot_depth_wm/arg_types.py) and a signal each print one `ERROR: ...` line on a line of its own (open
+(lerobot_depth_wm/common/arg_types.py) and a signal each print one `ERROR: ...` line on a line of its own (open
 progress bars are closed first), with exit status 1, 1 and 128 + the signal number (SIGINT, SIGTERM and
-SIGHUP alike: lerobot_depth_wm/safe_write.py).
+SIGHUP alike: lerobot_depth_wm/common/safe_write.py).
 """
 
 from __future__ import annotations
@@ -16,21 +16,21 @@ import importlib
 import signal
 import sys
 
-from lerobot_depth_wm.errors import DepthWMError, end_progress_lines
+from lerobot_depth_wm.common.errors import DepthWMError, end_progress_lines
 
 # name -> (module, one-line help)
 SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "demo": ("lerobot_depth_wm.demo", "render, convert, train, export and evaluate on built-in data"),
     "convert": ("dataset_conversion.cli", "convert robot logs / TartanGround / synthetic scenes to LeRobotDataset v3"),
-    "export": ("lerobot_depth_wm.export", "merge RepLinear branches and write a deployable pretrained folder"),
+    "export": ("lerobot_depth_wm.deploy.export", "merge RepLinear branches and write a deployable pretrained folder"),
     "eval": ("lerobot_depth_wm.eval.cli", "evaluate policies on datasets: VO probe, surprise, rollout, geometry"),
     "curves": ("lerobot_depth_wm.eval.curves", "learning curves of a training run: per-step terms and held-out VO / rank per checkpoint"),
     "compare": ("lerobot_depth_wm.eval.compare", "train variants, export them and evaluate them in one command"),
     "monitor": ("lerobot_depth_wm.monitor.cli", "online surprise over a bag / robolog / dataset stream: threshold, events, timeline"),
     "plan": ("lerobot_depth_wm.envs.closed_loop", "closed-loop goal reaching: policies vs random / zero / forward / oracle baselines"),
-    "push": ("lerobot_depth_wm.hub", "upload a merged export (or checkpoint, merged on the fly) to the Hub"),
-    "pull": ("lerobot_depth_wm.hub", "download a pretrained depth_lewm policy from the Hub"),
-    "verify": ("lerobot_depth_wm.integrity", "check a converted dataset against its manifest: every damaged file, "
+    "push": ("lerobot_depth_wm.hub.push_pull", "upload a merged export (or checkpoint, merged on the fly) to the Hub"),
+    "pull": ("lerobot_depth_wm.hub.push_pull", "download a pretrained depth_lewm policy from the Hub"),
+    "verify": ("dataset_conversion.integrity", "check a converted dataset against its manifest: every damaged file, "
                "non-finite value and undecodable video"),
 }
 
@@ -40,7 +40,7 @@ class DepthWMParser(argparse.ArgumentParser):
     `ERROR: --flag VALUE: reason` line, exit status 1; argparse's other errors are unchanged."""
 
     def error(self, message):
-        from lerobot_depth_wm.arg_types import FlagValueError
+        from lerobot_depth_wm.common.arg_types import FlagValueError
 
         err = sys.exc_info()[1]  # argparse calls error() while handling the ArgumentError it raised
         cause = getattr(err, "__context__", None)
@@ -77,7 +77,7 @@ def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     args = build_parser(argv).parse_args(argv)
     module = importlib.import_module(SUBCOMMANDS[args.command][0])
-    from lerobot_depth_wm import safe_write
+    from lerobot_depth_wm.common import safe_write
 
     safe_write.COMMAND = f"depth-wm {args.command}"  # named to a second writer of the same output
     with safe_write.signals_as_interrupt():

@@ -19,7 +19,7 @@ from lerobot.configs.types import FeatureType
 from lerobot.optim import AdamWConfig, LRSchedulerConfig, OptimizerConfig
 from lerobot.utils.constants import ACTION, OBS_STATE
 
-from lerobot_depth_wm.errors import ConfigError
+from lerobot_depth_wm.common.errors import ConfigError
 from lerobot_depth_wm.model.teacher_view import AUX_TEACHERS
 
 ENCODER_TYPES = ("vit", "dinov2")

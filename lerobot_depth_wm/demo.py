@@ -25,7 +25,7 @@ from pathlib import Path
 import torch
 import yaml
 
-from lerobot_depth_wm.errors import ConfigError
+from lerobot_depth_wm.common.errors import ConfigError
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_CONFIG = REPO_ROOT / "configs" / "compare" / "demo.yaml"
@@ -127,7 +127,7 @@ def configure_demo_parser(parser: argparse.ArgumentParser) -> None:
 
 
 def run_demo(args: argparse.Namespace) -> int:
-    from lerobot_depth_wm.safe_write import output_lock
+    from lerobot_depth_wm.common.safe_write import output_lock
 
     config = demo_config(args.config, args.quick, args.output_dir)
     output_dir = Path(config["output_dir"])

@@ -31,16 +31,16 @@ from lerobot.utils.constants import ACTION, OBS_STATE
 from lerobot.utils.device_utils import resolve_safetensors_device
 
 from lerobot_depth_wm.configuration_depth_lewm import DepthLewmConfig
-from lerobot_depth_wm.distributed import global_share, world_size
-from lerobot_depth_wm.errors import BatchError, CheckpointError
+from lerobot_depth_wm.common.distributed import global_share, world_size
+from lerobot_depth_wm.common.errors import BatchError, CheckpointError
 from lerobot_depth_wm.losses import SIGReg, depth_alignment_loss, prediction_loss
 from lerobot_depth_wm.model.latent_stats import between_episode_share, effective_rank
 from lerobot_depth_wm.model.replinear import is_branch_key, merged_state_dict
 from lerobot_depth_wm.model.teacher import encode_teacher, teacher_pass_dtype
 from lerobot_depth_wm.model.teacher_view import grayscale_view
 from lerobot_depth_wm.model.world_model import LeWorldModel
-from lerobot_depth_wm.planning import cem_plan
-from lerobot_depth_wm.pretrained_files import (
+from lerobot_depth_wm.model.planner import cem_plan
+from lerobot_depth_wm.common.pretrained_files import (
     SAFETENSORS_FIX,
     check_pretrained_files,
     load_config,
@@ -105,7 +105,7 @@ class DepthLewmPolicy(PreTrainedPolicy):
 
     def push_model_to_hub(self, *args, **kwargs):
         """Upload a MERGED copy (no RepLinear branches); lerobot-train calls this at the end of a run."""
-        from lerobot_depth_wm.model_repo import push_policy_from_training
+        from lerobot_depth_wm.hub.model_repo import push_policy_from_training
 
         return push_policy_from_training(self, *args, **kwargs)
 

@@ -11,7 +11,9 @@ from pathlib import Path
 import pytest
 import torch
 
-from lerobot_depth_wm import DepthLewmPolicy, aoti_export, deploy
+from lerobot_depth_wm import DepthLewmPolicy
+from lerobot_depth_wm.deploy import aoti_export
+from lerobot_depth_wm.deploy import compiled_step as deploy
 from lerobot_depth_wm.cli import main as depth_wm
 
 
@@ -54,7 +56,7 @@ def test_aoti_package_loads_without_compiling_matches_the_policy_and_is_refused_
         step(*inputs)  # batch 3
 
     # A deployment machine without a C++ compiler (none on PATH): a fresh process loads it, quietly
-    script = (f"from lerobot_depth_wm.aoti_export import load_frame_step\n"
+    script = (f"from lerobot_depth_wm.deploy.aoti_export import load_frame_step\n"
               f"step = load_frame_step({str(out)!r})\nprint('backend', step.backend)\n")
     env = {k: v for k, v in os.environ.items() if k not in ("CXX", "CC")} | {"PATH": str(Path(sys.executable).parent)}
     assert shutil.which("g++", path=env["PATH"]) is None

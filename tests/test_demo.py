@@ -9,7 +9,7 @@ import pytest
 import yaml
 
 from lerobot_depth_wm.demo import DEFAULT_CONFIG, deep_update, demo_config
-from lerobot_depth_wm.errors import ConfigError
+from lerobot_depth_wm.common.errors import ConfigError
 from lerobot_depth_wm.eval.compare import validate_config
 
 

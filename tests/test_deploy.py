@@ -5,7 +5,7 @@ import pytest
 import torch
 
 from lerobot_depth_wm import DepthLewmPolicy
-from lerobot_depth_wm import deploy
+from lerobot_depth_wm.deploy import compiled_step as deploy
 from lerobot_depth_wm.cli import main as depth_wm
 
 

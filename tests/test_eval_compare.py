@@ -7,7 +7,7 @@ import json
 import pytest
 
 from conftest import REPO_ROOT, TINY_MODEL
-from lerobot_depth_wm.errors import ConfigError
+from lerobot_depth_wm.common.errors import ConfigError
 from lerobot_depth_wm.eval import compare
 
 

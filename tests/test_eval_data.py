@@ -9,7 +9,7 @@ import pytest
 import torch
 
 from eval_fixtures import make_contract_dataset, save_random_dinov2, save_untrained_policy
-from lerobot_depth_wm.errors import CheckpointError, ConfigError
+from lerobot_depth_wm.common.errors import CheckpointError, ConfigError
 from lerobot_depth_wm.eval import rollout, surprise
 from lerobot_depth_wm.eval.data import (
     EvalDataError,
@@ -195,7 +195,7 @@ def test_eval_reads_policy_and_dataset_from_the_hub_at_a_revision(world, local_h
     from huggingface_hub import HfApi
 
     from lerobot_depth_wm.eval.suite import EvalOptions, evaluate
-    from lerobot_depth_wm.dataset_hub import push_dataset
+    from lerobot_depth_wm.hub.datasets import push_dataset
 
     push_dataset(world["field"], "alice/field_val")
     merged = save_untrained_policy(world["field"], tmp_path / "merged", replinear_rank=0)

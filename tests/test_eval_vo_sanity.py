@@ -10,7 +10,7 @@ import pytest
 
 from dataset_conversion import poses as P
 from eval_fixtures import make_contract_dataset, save_random_dinov2, save_untrained_policy
-from lerobot_depth_wm.errors import ConfigError
+from lerobot_depth_wm.common.errors import ConfigError
 from lerobot_depth_wm.eval import vo_probe
 from lerobot_depth_wm.eval.cli import configure_eval_parser, options_from_args
 from lerobot_depth_wm.eval.data import load_dataset, parse_source

@@ -14,8 +14,8 @@ from lerobot.processor import PolicyProcessorPipeline
 
 from lerobot_depth_wm import DepthLewmPolicy
 from lerobot_depth_wm.cli import main as depth_wm
-from lerobot_depth_wm.errors import CheckpointError
-from lerobot_depth_wm.export import merge_policy
+from lerobot_depth_wm.common.errors import CheckpointError
+from lerobot_depth_wm.deploy.export import merge_policy
 
 RGB = "observation.images.rgb"
 
@@ -162,7 +162,7 @@ def test_loading_a_folder_parses_its_config_as_lerobot_does_and_leaves_no_tempor
     """LeRobot 0.6.1's PreTrainedConfig.from_pretrained leaves one file in the temp dir per call; ours leaves none."""
     import tempfile
 
-    from lerobot_depth_wm.pretrained_files import load_config
+    from lerobot_depth_wm.common.pretrained_files import load_config
 
     _, _, folder = trained_checkpoint
     scratch = tmp_path / "tmpdir"

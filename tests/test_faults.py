@@ -145,7 +145,7 @@ def alive(pid: int) -> bool:
 @contextlib.contextmanager
 def lock_holder(out: Path, command: str):
     """A process holding `out`'s lock exactly as a writing command does (safe_write.output_lock)."""
-    code = ("import sys\nfrom lerobot_depth_wm.safe_write import output_lock\n"
+    code = ("import sys\nfrom lerobot_depth_wm.common.safe_write import output_lock\n"
             "with output_lock(sys.argv[1], 'output', sys.argv[2]):\n"
             "    print('held', flush=True)\n    sys.stdin.readline()\n")
     proc = subprocess.Popen([sys.executable, "-c", code, str(out), command], stdin=subprocess.PIPE,
@@ -355,7 +355,7 @@ def test_two_converts_on_one_root_the_second_fails_at_once(logs, tmp_path, capfd
     assert rc == 1 and time.monotonic() - t0 < 5
     one_error(err, f"--root {root} is being written by another process (pid {first.pid}, `depth-wm convert`)")
     assert first.wait(120) == 0, log.read_text()
-    from lerobot_depth_wm.integrity import check_dataset
+    from dataset_conversion.integrity import check_dataset
 
     check_dataset(root, warn=pytest.fail)  # the first run's dataset, complete and as its manifest says
     assert not lock_file(root).exists() and not (tmp_path / ".out.partial").exists()
@@ -502,7 +502,7 @@ def test_a_dataset_without_a_manifest_is_checked_for_numbers_and_video(tmp_path,
     import pyarrow.parquet as pq
 
     from conftest import write_tiny_dataset
-    from lerobot_depth_wm.integrity import DatasetIntegrityError, check_dataset
+    from dataset_conversion.integrity import DatasetIntegrityError, check_dataset
 
     ds = write_tiny_dataset(tmp_path / "other", "local/other", n_episodes=2, n_frames=8)
     warnings = []
@@ -529,7 +529,7 @@ def test_a_dataset_without_a_manifest_is_checked_for_numbers_and_video(tmp_path,
 def test_the_manifest_survives_a_hub_push_and_verify_downloads_and_checks(dataset, local_hub, monkeypatch, capfd):
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
-    from lerobot_depth_wm.dataset_hub import push_dataset
+    from lerobot_depth_wm.hub.datasets import push_dataset
 
     push_dataset(dataset, "alice/field")
     assert "meta/depth_wm_manifest.json" in local_hub.server.files("alice/field", repo_type="dataset")

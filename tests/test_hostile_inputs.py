@@ -352,7 +352,7 @@ def test_export_after_an_interrupted_export_starts_clean(run, tmp_path):
 @pytest.mark.parametrize("kind", ["truncated", "zero-byte", "garbled"])
 def test_from_pretrained_names_a_broken_weights_file(kind, run):
     from lerobot_depth_wm import DepthLewmPolicy
-    from lerobot_depth_wm.errors import CheckpointError
+    from lerobot_depth_wm.common.errors import CheckpointError
 
     _weights(kind)(run)
     with pytest.raises(CheckpointError, match=r"model\.safetensors: truncated or not a safetensors file; re-download"):

@@ -53,7 +53,7 @@ def test_lerobot_dataset_push_then_load_by_repo_id_on_fresh_cache(local_hub, tmp
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
     from lerobot.datasets.dataset_metadata import CODEBASE_VERSION
 
-    from lerobot_depth_wm.dataset_hub import push_dataset
+    from lerobot_depth_wm.hub.datasets import push_dataset
 
     local = make_tiny_dataset(tmp_path / "local_ds", "alice/tiny_rover")
     assert push_dataset(local, tags=["depth-wm-test"]) == "alice/tiny_rover"  # LeRobot's own push_to_hub inside
@@ -80,7 +80,7 @@ def test_dataset_folder_push_and_lerobot_card_check_stays_on_the_endpoint(local_
     huggingface_hub quirk); plain push_to_hub therefore leaves 127.0.0.1, push_dataset does not."""
     from hub_fixtures import NonLocalRequestError
 
-    from lerobot_depth_wm.dataset_hub import push_dataset
+    from lerobot_depth_wm.hub.datasets import push_dataset
 
     local = make_tiny_dataset(tmp_path / "ds", "alice/plain", n_episodes=1, n_frames=4)
     with pytest.raises(NonLocalRequestError, match="huggingface.co"):

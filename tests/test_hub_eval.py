@@ -16,8 +16,8 @@ def test_converted_dataset_and_policy_evaluated_by_repo_id(local_hub, policy_kit
 
     from dataset_conversion.convert import convert
     from lerobot_depth_wm.cli import main
-    from lerobot_depth_wm.dataset_hub import push_dataset
-    from lerobot_depth_wm.hub import push_pretrained
+    from lerobot_depth_wm.hub.datasets import push_dataset
+    from lerobot_depth_wm.hub.push_pull import push_pretrained
 
     # A dataset written by the real converter (synthetic "field" domain), pushed with LeRobot's push.
     root = tmp_path / "field"

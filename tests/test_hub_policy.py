@@ -115,8 +115,8 @@ def test_cli_push_merges_and_pull_on_fresh_cache_reproduces_outputs(local_hub, t
 
 
 def test_push_to_private_repo_on_a_branch(local_hub, trained_checkpoint, tmp_path, monkeypatch):
-    from lerobot_depth_wm.errors import CheckpointError
-    from lerobot_depth_wm.hub import pull_pretrained, push_pretrained
+    from lerobot_depth_wm.common.errors import CheckpointError
+    from lerobot_depth_wm.hub.push_pull import pull_pretrained, push_pretrained
 
     ckpt, _ = trained_checkpoint
     config = json.loads((ckpt / "config.json").read_text())
@@ -142,7 +142,7 @@ def test_push_model_to_hub_override_uploads_merged_gathered_weights(local_hub, t
     from lerobot.configs.default import DatasetConfig
     from lerobot.configs.train import TrainPipelineConfig
 
-    from lerobot_depth_wm.errors import ConfigError
+    from lerobot_depth_wm.common.errors import ConfigError
     from lerobot_depth_wm.modeling_depth_lewm import DepthLewmPolicy
 
     _, kit = trained_checkpoint
@@ -181,9 +181,9 @@ def _upload_raw(repo_id: str, files: dict[str, bytes]):
 
 
 def test_loading_refuses_pickles_foreign_branch_and_mismatched_checkpoints(local_hub, trained_checkpoint, tmp_path):
-    from lerobot_depth_wm.errors import CheckpointError, HubError
-    from lerobot_depth_wm.export import merge_policy
-    from lerobot_depth_wm.hub import pull_pretrained
+    from lerobot_depth_wm.common.errors import CheckpointError, HubError
+    from lerobot_depth_wm.deploy.export import merge_policy
+    from lerobot_depth_wm.hub.push_pull import pull_pretrained
     from lerobot_depth_wm.modeling_depth_lewm import DepthLewmPolicy
 
     ckpt, kit = trained_checkpoint
@@ -227,8 +227,8 @@ def test_loading_refuses_pickles_foreign_branch_and_mismatched_checkpoints(local
 
 def test_push_refuses_what_is_not_a_depth_lewm_checkpoint(tmp_path):
     """Local problems are reported before any Hub request (this test runs with HF_HUB_OFFLINE=1)."""
-    from lerobot_depth_wm.errors import CheckpointError, ConfigError
-    from lerobot_depth_wm.hub import push_pretrained
+    from lerobot_depth_wm.common.errors import CheckpointError, ConfigError
+    from lerobot_depth_wm.hub.push_pull import push_pretrained
 
     folder = tmp_path / "old_run"
     folder.mkdir()
@@ -251,8 +251,8 @@ def test_push_refuses_what_is_not_a_depth_lewm_checkpoint(tmp_path):
 def test_offline_push_is_a_clear_hub_error_and_keeps_local_files(local_hub, trained_checkpoint, monkeypatch, how):
     import huggingface_hub.constants as hf_constants
 
-    from lerobot_depth_wm.errors import HubError
-    from lerobot_depth_wm.hub import push_pretrained
+    from lerobot_depth_wm.common.errors import HubError
+    from lerobot_depth_wm.hub.push_pull import push_pretrained
 
     ckpt, _ = trained_checkpoint
     before = _tree_digest(ckpt.parent)

@@ -169,7 +169,7 @@ def _surprises(monitor, items) -> list:
 def test_the_monitor_step_as_one_graph_gives_the_eager_surprise(tiny_rgb, untrained_policy, monkeypatch):
     """SurpriseStep (what --compile compiles) computes the eager monitor's numbers; with no C++ compiler it
     warns and runs that graph eagerly."""
-    from lerobot_depth_wm import deploy
+    from lerobot_depth_wm.deploy import compiled_step as deploy
     from lerobot_depth_wm.eval.data import load_policy, parse_source
 
     model = _conditioned(load_policy(parse_source(f"m={untrained_policy}"), "cpu"))
@@ -195,7 +195,7 @@ def test_monitor_compile_flags_need_compile_and_a_cpu(tmp_path, tiny_rgb, untrai
 
 
 @pytest.mark.slow  # compiling takes ~35 s on 2 cores
-@pytest.mark.skipif(__import__("lerobot_depth_wm.deploy").deploy.cpp_compiler_problem() is not None,
+@pytest.mark.skipif(__import__("lerobot_depth_wm.deploy.compiled_step").deploy.compiled_step.cpp_compiler_problem() is not None,
                     reason="inductor needs a C++ compiler")
 def test_the_compiled_monitor_matches_the_eager_one_and_compiles_once(tiny_rgb, untrained_policy, monkeypatch):
     from torch._inductor import freezing
@@ -221,14 +221,14 @@ def test_the_compiled_monitor_matches_the_eager_one_and_compiles_once(tiny_rgb, 
 
 
 @pytest.mark.slow  # one AOTInductor compile of the tiny monitor step, ~20 s on 2 cores
-@pytest.mark.skipif(__import__("lerobot_depth_wm.deploy").deploy.cpp_compiler_problem() is not None,
+@pytest.mark.skipif(__import__("lerobot_depth_wm.deploy.compiled_step").deploy.compiled_step.cpp_compiler_problem() is not None,
                     reason="inductor needs a C++ compiler")
 def test_an_exported_monitor_package_loads_without_compiling_and_gives_the_eager_surprise(
     tiny_rgbd, tiny_rgb, policy_kit, tmp_path, monkeypatch
 ):
     from torch._inductor import cpp_builder
 
-    from lerobot_depth_wm import deploy
+    from lerobot_depth_wm.deploy import compiled_step as deploy
     from lerobot_depth_wm.eval.data import load_policy, parse_source
 
     policy_kit(tiny_rgbd).save_trained_like(tmp_path / "ckpt")
@@ -258,7 +258,7 @@ def test_an_exported_monitor_package_loads_without_compiling_and_gives_the_eager
     assert other.compiled_step.backend == "eager" and other.compiled_step.precision == "bf16"
 
     # So is one whose output is off the float32 policy: the monitor compiles instead of running it or going eager
-    from lerobot_depth_wm import aoti_export
+    from lerobot_depth_wm.deploy import aoti_export
 
     def off_by(path):
         def run(*args):

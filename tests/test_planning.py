@@ -3,8 +3,8 @@
 import pytest
 import torch
 
-from lerobot_depth_wm.errors import BatchError
-from lerobot_depth_wm.planning import cem_plan
+from lerobot_depth_wm.common.errors import BatchError
+from lerobot_depth_wm.model.planner import cem_plan
 
 RGB = "observation.images.rgb"
 

@@ -12,7 +12,7 @@ from lerobot.optim import AdamWConfig
 
 from lerobot_depth_wm import DepthLewmConfig
 from lerobot_depth_wm.configuration_depth_lewm import LewmCosineSchedulerConfig
-from lerobot_depth_wm.errors import ConfigError
+from lerobot_depth_wm.common.errors import ConfigError
 
 REPO = Path(__file__).parent.parent
 

@@ -3,7 +3,7 @@
 import pytest
 import torch
 
-from lerobot_depth_wm.errors import BatchError
+from lerobot_depth_wm.common.errors import BatchError
 
 RGB, DEPTH = "observation.images.rgb", "observation.images.depth"
 

@@ -3,7 +3,7 @@
 import pytest
 import torch
 
-from lerobot_depth_wm.errors import BatchError
+from lerobot_depth_wm.common.errors import BatchError
 from lerobot_depth_wm.processor_depth_lewm import depth_to_grayscale
 
 RGB, DEPTH = "observation.images.rgb", "observation.images.depth"

@@ -49,7 +49,7 @@ def test_sigreg_scope_parses_from_the_command_line(tmp_path, scope):
 
 def test_an_unknown_sigreg_scope_is_refused():
     from lerobot_depth_wm import DepthLewmConfig
-    from lerobot_depth_wm.errors import ConfigError
+    from lerobot_depth_wm.common.errors import ConfigError
 
     with pytest.raises(ConfigError, match=r"`sigreg_scope` must be one of \('global', 'local'\). Got sigreg_scope='per_gpu'"):
         DepthLewmConfig(device="cpu", sigreg_scope="per_gpu")

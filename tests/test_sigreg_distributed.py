@@ -39,7 +39,7 @@ def _masked_mean(z, mask):
 
 
 def _worker(rank: int, world: int, init_file: str, out_dir: str) -> None:
-    from lerobot_depth_wm.distributed import global_share
+    from lerobot_depth_wm.common.distributed import global_share
     from lerobot_depth_wm.losses.sigreg import SIGReg
 
     dist.init_process_group("gloo", init_method=f"file://{init_file}", rank=rank, world_size=world)

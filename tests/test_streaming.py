@@ -95,7 +95,7 @@ def test_no_map_style_clip_mixes_two_episodes(labelled):
 
 
 def _stream(repo_id, root, delta_timestamps):
-    from lerobot_depth_wm.streaming import PyAVStreamingDataset
+    from lerobot_depth_wm.train.streaming import PyAVStreamingDataset
 
     ds = PyAVStreamingDataset(repo_id, root=root, delta_timestamps=delta_timestamps, max_num_shards=1, return_uint8=True)
     return list(ds)
@@ -109,7 +109,7 @@ def test_no_streamed_clip_mixes_two_episodes(labelled, source, request, monkeypa
         hub = request.getfixturevalue("local_hub")
         import datasets.config
 
-        from lerobot_depth_wm.dataset_hub import push_dataset
+        from lerobot_depth_wm.hub.datasets import push_dataset
 
         # `datasets` (which streams the parquet files) keeps its own copies of the Hub settings.
         monkeypatch.setattr(datasets.config, "HF_ENDPOINT", hub.endpoint)
@@ -133,7 +133,7 @@ def test_future_offsets_would_mix_episodes_when_streaming(labelled):
     reader returns the NEXT episode's first frame, not marked as padding, and past the last episode it fails."""
     from lerobot.datasets.video_utils import FrameTimestampError
 
-    from lerobot_depth_wm.streaming import PyAVStreamingDataset
+    from lerobot_depth_wm.train.streaming import PyAVStreamingDataset
 
     ds = PyAVStreamingDataset(
         "local/labelled", root=labelled, delta_timestamps={RGB_KEY: [0.0, 1 / FPS]}, max_num_shards=1, buffer_size=1,
@@ -174,8 +174,8 @@ def _train_config(root, **overrides):
 def test_streaming_settings_that_would_read_nothing_or_wrong_frames_are_refused(labelled, overrides, match):
     from lerobot.datasets.lerobot_dataset import LeRobotDatasetMetadata
 
-    from lerobot_depth_wm.errors import ConfigError
-    from lerobot_depth_wm.streaming import check_streaming
+    from lerobot_depth_wm.common.errors import ConfigError
+    from lerobot_depth_wm.train.streaming import check_streaming
 
     meta = LeRobotDatasetMetadata("local/labelled", root=labelled)
     check_streaming(_train_config(labelled, num_workers=1), meta)  # the recipe passes
@@ -186,8 +186,8 @@ def test_streaming_settings_that_would_read_nothing_or_wrong_frames_are_refused(
 def test_videos_split_into_several_files_are_refused_when_streaming(tmp_path):
     from lerobot.datasets.lerobot_dataset import LeRobotDatasetMetadata
 
-    from lerobot_depth_wm.errors import ConfigError
-    from lerobot_depth_wm.streaming import check_streaming
+    from lerobot_depth_wm.common.errors import ConfigError
+    from lerobot_depth_wm.train.streaming import check_streaming
 
     # A tiny file-size limit rolls every episode's video over into a file of its own, as LeRobot does with
     # large datasets: each file's clock restarts at 0 s.
@@ -230,7 +230,7 @@ def test_lerobot_train_streams_depth_lewm(labelled, source, request, tmp_path):
     config = f"--config_path={Path(__file__).parent.parent / 'configs' / 'depth_lewm_cpu.json'}"
     if source == "hub":
         request.getfixturevalue("local_hub")  # HF_ENDPOINT etc. for the subprocess
-        from lerobot_depth_wm.dataset_hub import push_dataset
+        from lerobot_depth_wm.hub.datasets import push_dataset
 
         push_dataset(labelled, "alice/labelled_train")
         dataset = ["--dataset.repo_id=alice/labelled_train"]

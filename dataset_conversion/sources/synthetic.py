@@ -681,7 +681,7 @@ def render(
         )
     if out.exists() and any(out.iterdir()):
         raise ConversionError(f"{out}: exists and is not a synthetic rendering; choose an empty raw folder.")
-    from lerobot_depth_wm.safe_write import writing
+    from lerobot_depth_wm.common.safe_write import writing
 
     stage = out.parent / f".{out.name}.partial"
     with writing(out, what="raw folder", staging=stage):  # one renderer per folder; staging removed on failure

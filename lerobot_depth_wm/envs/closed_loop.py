@@ -26,10 +26,10 @@ from tqdm import tqdm
 
 from lerobot_depth_wm.envs import GYM_ID
 from lerobot_depth_wm.envs.goal_reach import ACTION_HIGH, ACTION_LOW
-from lerobot_depth_wm.errors import ConfigError
+from lerobot_depth_wm.common.errors import ConfigError
 from lerobot_depth_wm.eval.stats import mean_estimate
-from lerobot_depth_wm.json_default import json_default
-from lerobot_depth_wm.safe_write import writing
+from lerobot_depth_wm.common.json_default import json_default
+from lerobot_depth_wm.common.safe_write import writing
 
 BASELINES = ("random", "zero", "forward", "oracle")
 FORWARD_SPEED = 0.7  # m/s: the middle of the field episodes' 0.5-0.9 m/s
@@ -289,7 +289,7 @@ def run_plan(args: argparse.Namespace) -> int:
         if source.is_local:
             policies[source.name] = source.location
         else:
-            from lerobot_depth_wm.hub import pull_pretrained
+            from lerobot_depth_wm.hub.push_pull import pull_pretrained
 
             policies[source.name] = str(pull_pretrained(source.location, revision=source.revision))
     baselines = tuple(b.strip() for b in args.baselines.split(",") if b.strip())

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import argparse
 
-from lerobot_depth_wm.arg_types import float_in
-from lerobot_depth_wm.errors import ConfigError
+from lerobot_depth_wm.common.arg_types import float_in
+from lerobot_depth_wm.common.errors import ConfigError
 from lerobot_depth_wm.eval.geometry import GeometrySettings
 from lerobot_depth_wm.eval.rollout import RolloutSettings
 from lerobot_depth_wm.eval.suite import METRICS, EvalOptions, evaluate

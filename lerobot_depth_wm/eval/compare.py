@@ -8,7 +8,7 @@ Steps, each skipped when its output already exists, so an interrupted comparison
      checkpoint continues with `lerobot-train --resume=true`, one interrupted before any is started again;
   2b. with `curves:`, every saved checkpoint of each run is evaluated on held-out data (eval/curves.py) and
      `eval/<seed>/curves.png` (and `curves.png` at the root) plot them with the per-step training terms;
-  3. export: each variant's last checkpoint is merged (`lerobot_depth_wm.export.merge_policy`: RepLinear
+  3. export: each variant's last checkpoint is merged (`lerobot_depth_wm.deploy.export.merge_policy`: RepLinear
      branches folded into the base weights) and written with its processors to `<output_dir>/export/<variant>`;
   4. evaluate: `eval.suite.evaluate` on the in-domain validation and out-of-domain datasets; reused when an
      earlier run evaluated the same exports with the same settings (`eval/<seed>/compare_inputs.json`).
@@ -57,7 +57,7 @@ from pathlib import Path
 
 import yaml
 
-from lerobot_depth_wm.errors import ConfigError, DepthWMError
+from lerobot_depth_wm.common.errors import ConfigError, DepthWMError
 from lerobot_depth_wm.eval import seeds as seeds_mod
 from lerobot_depth_wm.eval.suite import evaluate, options_from_dict
 
@@ -300,10 +300,10 @@ def _run_streaming(cmd: list[str], log_file: Path, prefix: str, tail_lines: int 
 
 
 def export_variant(checkpoint: Path, out: Path, log=print) -> Path:
-    """Merged export of a variant (`lerobot_depth_wm.export.export_checkpoint`), reused when present."""
+    """Merged export of a variant (`lerobot_depth_wm.deploy.export.export_checkpoint`), reused when present."""
     if (out / "model.safetensors").is_file() and (out / "policy_preprocessor.json").is_file():
         return out
-    from lerobot_depth_wm.export import export_checkpoint
+    from lerobot_depth_wm.deploy.export import export_checkpoint
 
     export_checkpoint(checkpoint, out, overwrite=True)
     log(f"[compare] exported {checkpoint} -> {out} (merged)")
@@ -391,7 +391,7 @@ EVAL_INPUTS = "compare_inputs.json"
 
 def evaluation_inputs(config: dict, exports: dict[str, Path]) -> dict:
     """What an evaluation's numbers depend on: the exported weights (SHA-256), the datasets and the settings."""
-    from lerobot_depth_wm.integrity import sha256_file
+    from dataset_conversion.integrity import sha256_file
 
     return {
         "exports": {v: sha256_file(Path(p) / "model.safetensors") for v, p in exports.items()},
@@ -512,7 +512,7 @@ def configure_compare_parser(parser: argparse.ArgumentParser) -> None:
 
 
 def run_compare(args: argparse.Namespace) -> int:
-    from lerobot_depth_wm.safe_write import output_lock
+    from lerobot_depth_wm.common.safe_write import output_lock
 
     config = load_config(args.config)
     with contextlib.nullcontext() if args.dry_run else output_lock(config["output_dir"], "output_dir"):  # one per output_dir

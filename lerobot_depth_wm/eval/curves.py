@@ -15,9 +15,9 @@ import json
 from dataclasses import replace
 from pathlib import Path
 
-from lerobot_depth_wm.errors import ConfigError
+from lerobot_depth_wm.common.errors import ConfigError
 from lerobot_depth_wm.eval.suite import EvalOptions, evaluate
-from lerobot_depth_wm.json_default import json_default
+from lerobot_depth_wm.common.json_default import json_default
 from lerobot_depth_wm.train.curves import CURVES_FILE, read_curves
 
 HELDOUT_FILE = "heldout_curves.json"
@@ -139,7 +139,7 @@ def run_curves(args: argparse.Namespace) -> int:
     if not train_file.is_file():
         raise ConfigError(f"{train_file} does not exist: is {args.train_dir} a depth_lewm lerobot-train --output_dir?")
     options = EvalOptions(probe_train=args.probe_train, vo_gap=args.vo_gap)
-    from lerobot_depth_wm.safe_write import writing
+    from lerobot_depth_wm.common.safe_write import writing
 
     with writing(args.out, what="--out"):  # one run per --out (its evaluate() re-enters the lock); full disk, signals
         rows = heldout_curves(args.train_dir, args.dataset, args.out, options)

@@ -24,8 +24,8 @@ import torch
 import torch.nn.functional as F
 from tqdm import tqdm
 
-from lerobot_depth_wm.errors import CheckpointError, ConfigError, DepthWMError
-from lerobot_depth_wm.video_backend import DEFAULT_VIDEO_BACKEND, quiet_torchcodec_probe
+from lerobot_depth_wm.common.errors import CheckpointError, ConfigError, DepthWMError
+from lerobot_depth_wm.common.video_backend import DEFAULT_VIDEO_BACKEND, quiet_torchcodec_probe
 
 RGB_KEY = "observation.images.rgb"
 ACTION_KEY = "action"
@@ -182,11 +182,11 @@ def load_dataset(source: Source, image_key: str = RGB_KEY, what: str | None = No
     """Open a LeRobotDataset (local folder or Hub repo id at its revision) and read its numeric columns.
 
     The files read (meta, data, the `image_key` video) are checked first against the converter's manifest,
-    for finite numbers and, without a manifest, for decodable video (lerobot_depth_wm/integrity.py).
+    for finite numbers and, without a manifest, for decodable video (dataset_conversion/integrity.py).
     """
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
-    from lerobot_depth_wm.integrity import check_dataset
+    from dataset_conversion.integrity import check_dataset
 
     quiet_torchcodec_probe()
     what = what or f"--dataset {source.name}"
@@ -374,7 +374,7 @@ def load_policy(source: Source, device: str | None = None) -> EvalModel:
     if source.is_local:
         path = Path(source.location)
     else:  # safe download: safetensors/JSON/Markdown only, merged weights, strict load check
-        from lerobot_depth_wm.hub import pull_pretrained
+        from lerobot_depth_wm.hub.push_pull import pull_pretrained
 
         path = pull_pretrained(source.location, revision=source.revision)
     if (path / "pretrained_model" / "config.json").is_file():

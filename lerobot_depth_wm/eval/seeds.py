@@ -24,7 +24,7 @@ from pathlib import Path
 
 from lerobot_depth_wm.eval import report
 from lerobot_depth_wm.eval.paper import PAPER_TABLE1, PaperRow
-from lerobot_depth_wm.json_default import json_default
+from lerobot_depth_wm.common.json_default import json_default
 
 CONFIDENCE = 0.95
 YES, NO, INCONCLUSIVE = "yes", "no", "inconclusive"

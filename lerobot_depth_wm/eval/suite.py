@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from lerobot_depth_wm.errors import ConfigError
+from lerobot_depth_wm.common.errors import ConfigError
 from lerobot_depth_wm.eval import geometry as geometry_mod
 from lerobot_depth_wm.eval import plots, report
 from lerobot_depth_wm.eval import spread as spread_mod
@@ -35,8 +35,8 @@ from lerobot_depth_wm.eval.data import (
     load_policy,
     parse_source,
 )
-from lerobot_depth_wm.json_default import json_default
-from lerobot_depth_wm.safe_write import writes_output
+from lerobot_depth_wm.common.json_default import json_default
+from lerobot_depth_wm.common.safe_write import writes_output
 
 METRICS = ("vo", "surprise", "rollout", "geometry", "spread")  # spread (eval/spread.py) is always computed
 

@@ -49,7 +49,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from dataset_conversion.poses import euler_from_matrix  # (..., 3, 3) -> roll pitch yaw, the dataset's convention
-from lerobot_depth_wm.errors import DepthWMError
+from lerobot_depth_wm.common.errors import DepthWMError
 from lerobot_depth_wm.eval.stats import Estimate, group_bootstrap
 
 DEFAULT_LAMBDAS = tuple(10.0**p for p in range(-3, 7))  # on standardised features (diag(X^T X) ~ n)

@@ -21,7 +21,7 @@ import torch
 import torch.distributed as dist
 from torch import Tensor, nn
 
-from lerobot_depth_wm.distributed import all_reduce_sum, world_size
+from lerobot_depth_wm.common.distributed import all_reduce_sum, world_size
 
 SCOPES = ("global", "local")
 

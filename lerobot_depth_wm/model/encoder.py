@@ -10,7 +10,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
-from lerobot_depth_wm.errors import ConfigError
+from lerobot_depth_wm.common.errors import ConfigError
 from lerobot_depth_wm.model.layers import Attention, Mlp, init_transformer_weights_
 
 IMAGENET_MEAN = (0.485, 0.456, 0.406)

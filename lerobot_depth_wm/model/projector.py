@@ -11,7 +11,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
-from lerobot_depth_wm.distributed import all_reduce_sum, world_size
+from lerobot_depth_wm.common.distributed import all_reduce_sum, world_size
 
 
 class Projector(nn.Module):

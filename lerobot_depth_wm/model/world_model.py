@@ -11,7 +11,7 @@ from collections.abc import Callable
 import torch
 from torch import Tensor, nn
 
-from lerobot_depth_wm.errors import BatchError
+from lerobot_depth_wm.common.errors import BatchError
 from lerobot_depth_wm.model.action_encoder import ActionEncoder
 from lerobot_depth_wm.model.encoder import Dinov2Encoder, ViTEncoder
 from lerobot_depth_wm.model.predictor import Predictor

@@ -23,13 +23,13 @@ import cv2
 import numpy as np
 from tqdm import tqdm
 
-from lerobot_depth_wm.arg_types import float_in
-from lerobot_depth_wm.errors import ConfigError
-from lerobot_depth_wm.json_default import json_default
+from lerobot_depth_wm.common.arg_types import float_in
+from lerobot_depth_wm.common.errors import ConfigError
+from lerobot_depth_wm.common.json_default import json_default
 from lerobot_depth_wm.monitor.events import calibrate, find_events
 from lerobot_depth_wm.monitor.online import SurpriseMonitor
 from lerobot_depth_wm.monitor.streams import SOURCES, StreamError, detect_source, open_stream
-from lerobot_depth_wm.safe_write import writing
+from lerobot_depth_wm.common.safe_write import writing
 
 THUMBNAIL_PX = 96
 KEPT_THUMBNAILS = 64  # the most surprising frames kept as thumbnails (bounded memory)
@@ -116,7 +116,7 @@ def monitor_source(
     """Monitor `source` with `policy`; writes the outputs to `out_dir` and returns the events.json content.
 
     The outputs are written into a hidden `.OUT.partial/` and moved into `out_dir` when all three are
-    complete; one monitor run per `out_dir` at a time (lerobot_depth_wm/safe_write.py)."""
+    complete; one monitor run per `out_dir` at a time (lerobot_depth_wm/common/safe_write.py)."""
     finite = all(math.isfinite(v) for v in (percentile, scale, calibrate_seconds))
     if not finite or not 0 < percentile <= 100 or scale <= 0 or calibrate_seconds <= 0:
         raise ConfigError(f"--percentile must be in (0, 100], --scale and --calibrate-seconds finite and > 0; got "

@@ -31,7 +31,7 @@ import torch
 from torch import Tensor, nn
 
 from dataset_conversion.depth import crop_resize_rgb
-from lerobot_depth_wm.errors import ConfigError
+from lerobot_depth_wm.common.errors import ConfigError
 
 
 class SurpriseStep(nn.Module):
@@ -61,8 +61,8 @@ def compiled_monitor_step(model, precision: str = "auto", max_autotune: bool = T
     (surprise_step.pt2 from `export --aoti-monitor`) if one is there, built for this CPU and torch in the
     precision asked and within its tolerance of the float32 policy (aoti_export.try_package); otherwise
     compiled in this process, with a warning saying why the package was not used. A deploy.DeployedStep."""
-    from lerobot_depth_wm.aoti_export import has_package, package_files, try_package
-    from lerobot_depth_wm.deploy import compiled_frame_step
+    from lerobot_depth_wm.deploy.aoti_export import has_package, package_files, try_package
+    from lerobot_depth_wm.deploy.compiled_step import compiled_frame_step
 
     policy, folder = model.policy.eval(), Path(model.path)
     if has_package(folder, SurpriseStep):

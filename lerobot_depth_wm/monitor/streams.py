@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from lerobot_depth_wm.errors import DepthWMError
+from lerobot_depth_wm.common.errors import DepthWMError
 
 SOURCES = ("rosbag", "robolog", "dataset")
 

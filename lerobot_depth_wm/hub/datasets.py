@@ -9,8 +9,8 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from lerobot_depth_wm.errors import ConfigError
-from lerobot_depth_wm.hub_access import check_repo_id, fail_fast_if_offline, hub_errors
+from lerobot_depth_wm.common.errors import ConfigError
+from lerobot_depth_wm.hub.access import check_repo_id, fail_fast_if_offline, hub_errors
 
 if TYPE_CHECKING:
     from lerobot.datasets.lerobot_dataset import LeRobotDataset

@@ -10,7 +10,7 @@ import contextlib
 from collections.abc import Iterator
 from pathlib import Path
 
-from lerobot_depth_wm.errors import ConfigError, HubError
+from lerobot_depth_wm.common.errors import ConfigError, HubError
 
 # What a model repo may contain, for upload and for download (LeRobot's own push uses the same list plus
 # *.yaml). Pickled weights are never fetched: unpickling runs arbitrary code.

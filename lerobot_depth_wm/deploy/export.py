@@ -17,7 +17,7 @@ import math
 import shutil
 from pathlib import Path
 
-from lerobot_depth_wm.pretrained_files import (
+from lerobot_depth_wm.common.pretrained_files import (
     check_output_dir,
     check_pretrained_files,
     find_pretrained_dir,
@@ -26,7 +26,7 @@ from lerobot_depth_wm.pretrained_files import (
     staging_dir,
     write_marker,
 )
-from lerobot_depth_wm.safe_write import writing
+from lerobot_depth_wm.common.safe_write import writing
 
 PROCESSOR_PATTERNS = ("policy_preprocessor*", "policy_postprocessor*")
 
@@ -44,9 +44,9 @@ def export_checkpoint(checkpoint_dir: Path, out_dir: Path, overwrite: bool = Fal
                       aoti_monitor: bool = False) -> Path:
     """Merge `checkpoint_dir` into `out_dir` (written atomically: nothing half-written on failure).
 
-    `onnx` also writes the RGB-only frame step as `model.onnx` (lerobot_depth_wm/onnx_export.py); `aoti` writes
+    `onnx` also writes the RGB-only frame step as `model.onnx` (lerobot_depth_wm/deploy/onnx_export.py); `aoti` writes
     it as an AOTInductor package for this CPU in `precision`, its GEMM kernels chosen by timing them if
-    `max_autotune` (lerobot_depth_wm/aoti_export.py); `aoti_monitor` packages the surprise monitor's step so."""
+    `max_autotune` (lerobot_depth_wm/deploy/aoti_export.py); `aoti_monitor` packages the surprise monitor's step so."""
     checkpoint_dir = Path(checkpoint_dir)
     source = find_pretrained_dir(checkpoint_dir)
     out_dir = check_output_dir(out_dir, [checkpoint_dir, source], flag="OUT_DIR", overwrite=overwrite)
@@ -63,7 +63,7 @@ def export_checkpoint(checkpoint_dir: Path, out_dir: Path, overwrite: bool = Fal
 def export_bytes(source: Path, onnx: bool = False) -> int:
     """The size of the merged export of pretrained folder `source` (float32 base weights, processors,
     config), from the weights' header: the free space checked before exporting (the AOTI packages are extra)."""
-    from lerobot_depth_wm.pretrained_files import BRANCH_SUFFIXES, WEIGHTS_FILE, read_safetensors_header
+    from lerobot_depth_wm.common.pretrained_files import BRANCH_SUFFIXES, WEIGHTS_FILE, read_safetensors_header
 
     shapes = read_safetensors_header(source / WEIGHTS_FILE)
     weights = sum(4 * math.prod(shape) for name, shape in shapes.items() if not name.endswith(BRANCH_SUFFIXES))
@@ -84,13 +84,13 @@ def _export_locked(source: Path, out_dir: Path, staging: Path, onnx: bool, aoti:
                 shutil.copy2(file, staging / file.name)
         check_pretrained_files(staging, merged=True)
         if onnx:
-            from lerobot_depth_wm.onnx_export import ONNX_NAME, export_onnx
+            from lerobot_depth_wm.deploy.onnx_export import ONNX_NAME, export_onnx
 
             export_onnx(merged, staging / ONNX_NAME)
         if aoti or aoti_monitor:
-            from lerobot_depth_wm.aoti_export import package_files, write_frame_step_package
+            from lerobot_depth_wm.deploy.aoti_export import package_files, write_frame_step_package
             from lerobot_depth_wm.monitor.online import SurpriseStep
-            from lerobot_depth_wm.onnx_export import FrameStep
+            from lerobot_depth_wm.deploy.onnx_export import FrameStep
 
             for step, what, wanted in ((FrameStep, "frame step", aoti), (SurpriseStep, "monitor's step", aoti_monitor)):
                 if not wanted:
@@ -140,7 +140,7 @@ def configure_export_parser(parser: argparse.ArgumentParser) -> None:
         "--aoti",
         action="store_true",
         help="also write OUT_DIR/frame_step.pt2: the same frame step compiled ahead of time by AOTInductor for THIS "
-        "CPU and torch (load with lerobot_depth_wm.aoti_export.load_frame_step, no compiling per process); takes "
+        "CPU and torch (load with lerobot_depth_wm.deploy.aoti_export.load_frame_step, no compiling per process); takes "
         "1-4 min on 2 cores, needs a C++ compiler. Run it on the deployment machine",
     )
     parser.add_argument(
@@ -167,7 +167,7 @@ def configure_export_parser(parser: argparse.ArgumentParser) -> None:
 
 def run_export(args: argparse.Namespace) -> int:
     if (args.precision is not None or args.no_autotune) and not (args.aoti or args.aoti_monitor):
-        from lerobot_depth_wm.errors import ConfigError
+        from lerobot_depth_wm.common.errors import ConfigError
 
         flag = "--precision" if args.precision is not None else "--no-autotune"
         raise ConfigError(f"{flag} applies to the --aoti / --aoti-monitor packages: add one, or drop {flag}.")

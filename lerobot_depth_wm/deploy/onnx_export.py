@@ -18,7 +18,7 @@ from pathlib import Path
 import torch
 from torch import Tensor, nn
 
-from lerobot_depth_wm.errors import ConfigError
+from lerobot_depth_wm.common.errors import ConfigError
 
 ONNX_NAME = "model.onnx"
 INPUT_NAMES = ("image", "past_latents", "action_blocks")

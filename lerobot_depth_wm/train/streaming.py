@@ -31,8 +31,8 @@ from lerobot.datasets.depth_utils import dequantize_depth
 from lerobot.datasets.streaming_dataset import StreamingLeRobotDataset
 from torch import Tensor
 
-from lerobot_depth_wm.errors import ConfigError
-from lerobot_depth_wm.integrity import check_training_data
+from lerobot_depth_wm.common.errors import ConfigError
+from dataset_conversion.integrity import check_training_data
 
 DEPTH_UNIT_WHEN_STREAMING = "mm"  # LeRobot 0.6.1's factory does not pass depth_output_unit when streaming
 TIMESTAMP_TOLERANCE_S = 1e-4

@@ -12,8 +12,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from lerobot_depth_wm.errors import ConfigError
-from lerobot_depth_wm.pretrained_files import POLICY_TYPE
+from lerobot_depth_wm.common.errors import ConfigError
+from lerobot_depth_wm.common.pretrained_files import POLICY_TYPE
 
 CARD_FILE = "README.md"
 CARD_TAGS = ["robotics", "lerobot", POLICY_TYPE, "world-model", "jepa", "depth-regularization"]

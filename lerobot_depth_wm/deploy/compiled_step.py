@@ -35,9 +35,9 @@ from collections.abc import Callable
 import torch
 from torch import Tensor, nn
 
-from lerobot_depth_wm.errors import ConfigError
+from lerobot_depth_wm.common.errors import ConfigError
 from lerobot_depth_wm.model.teacher import cpu_has_amx
-from lerobot_depth_wm.onnx_export import FrameStep
+from lerobot_depth_wm.deploy.onnx_export import FrameStep
 
 PRECISIONS = {"bf16": torch.bfloat16, "fp32": torch.float32}  # and "auto": bf16 with AMX, fp32 without
 TOLERANCE = {"bf16": 2e-2, "fp32": 1e-4}  # max abs difference to the float32 PyTorch policy (tests)

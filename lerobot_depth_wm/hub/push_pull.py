@@ -15,11 +15,11 @@ import shutil
 import tempfile
 from pathlib import Path
 
-from lerobot_depth_wm.errors import CheckpointError
-from lerobot_depth_wm.hub_access import ALLOWED_PATTERNS, check_repo_id, fail_fast_if_offline, hub_errors, upload_folder
-from lerobot_depth_wm.model_card import card_metrics, load_results
-from lerobot_depth_wm.model_repo import stage_policy
-from lerobot_depth_wm.pretrained_files import (
+from lerobot_depth_wm.common.errors import CheckpointError
+from lerobot_depth_wm.hub.access import ALLOWED_PATTERNS, check_repo_id, fail_fast_if_offline, hub_errors, upload_folder
+from lerobot_depth_wm.hub.model_card import card_metrics, load_results
+from lerobot_depth_wm.hub.model_repo import stage_policy
+from lerobot_depth_wm.common.pretrained_files import (
     CONFIG_FILE,
     PICKLE_SUFFIXES,
     TRAIN_CONFIG_FILE,
@@ -32,7 +32,7 @@ from lerobot_depth_wm.pretrained_files import (
     staging_dir,
     write_marker,
 )
-from lerobot_depth_wm.safe_write import writing
+from lerobot_depth_wm.common.safe_write import writing
 
 
 def stage_checkpoint(

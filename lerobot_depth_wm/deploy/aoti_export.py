@@ -38,17 +38,17 @@ from pathlib import Path
 import torch
 from torch import Tensor
 
-from lerobot_depth_wm.deploy import (
+from lerobot_depth_wm.deploy.compiled_step import (
     DeployedStep,
     check_against_fp32,
     cpp_compiler_problem,
     deployable_module,
     resolve_precision,
 )
-from lerobot_depth_wm.errors import BatchError, CheckpointError, ConfigError
+from lerobot_depth_wm.common.errors import BatchError, CheckpointError, ConfigError
 from lerobot_depth_wm.model.teacher import cpu_identity  # the CPU's flags, also what picks AMX bf16
 from lerobot_depth_wm.monitor.online import SurpriseStep
-from lerobot_depth_wm.onnx_export import FrameStep
+from lerobot_depth_wm.deploy.onnx_export import FrameStep
 
 PACKAGES = {FrameStep: ("frame_step", "--aoti"), SurpriseStep: ("surprise_step", "--aoti-monitor")}  # file stem, export flag
 

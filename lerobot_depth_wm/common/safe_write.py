@@ -30,7 +30,7 @@ import threading
 from collections.abc import Iterator
 from pathlib import Path
 
-from lerobot_depth_wm.errors import DepthWMError
+from lerobot_depth_wm.common.errors import DepthWMError
 
 DISK_FULL_ERRNOS = (errno.ENOSPC, errno.EDQUOT, errno.EFBIG)
 # The same errors when a library reports them as text (pyarrow's OSError without errno, SafetensorError, ...).

@@ -33,7 +33,7 @@ from pathlib import Path
 
 import numpy as np
 
-from lerobot_depth_wm.errors import DepthWMError
+from lerobot_depth_wm.common.errors import DepthWMError
 
 MANIFEST_FILE = "meta/depth_wm_manifest.json"
 MANIFEST_FORMAT = 1
@@ -220,7 +220,7 @@ def decode_problems(root: Path, info: dict, keys: Iterable[str], episodes: list[
     frame with `whole`); at most `limit` problems per video file."""
     from lerobot.datasets.video_utils import decode_video_frames
 
-    from lerobot_depth_wm.video_backend import DEFAULT_VIDEO_BACKEND
+    from lerobot_depth_wm.common.video_backend import DEFAULT_VIDEO_BACKEND
 
     fps = float(info["fps"])
     depth = _depth_keys(info)
@@ -367,7 +367,7 @@ def _resolve(dataset: str) -> tuple[Path, bool]:
         if not (path / "meta" / "info.json").is_file():
             raise DatasetIntegrityError(f"{path}: no meta/info.json; this is not a LeRobotDataset folder.")
         return path.absolute(), False
-    from lerobot_depth_wm.hub_access import check_repo_id, hub_errors
+    from lerobot_depth_wm.hub.access import check_repo_id, hub_errors
 
     repo_id, _, revision = dataset.partition("@")
     check_repo_id(repo_id)

@@ -23,10 +23,10 @@ import tempfile
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from lerobot_depth_wm.errors import CheckpointError, ConfigError
-from lerobot_depth_wm.hub_access import check_repo_id, fail_fast_if_offline, upload_folder
-from lerobot_depth_wm.model_card import CARD_FILE, CardMetric, build_model_card
-from lerobot_depth_wm.pretrained_files import BRANCH_SUFFIXES, CONFIG_FILE, TRAIN_CONFIG_FILE, check_pretrained_files
+from lerobot_depth_wm.common.errors import CheckpointError, ConfigError
+from lerobot_depth_wm.hub.access import check_repo_id, fail_fast_if_offline, upload_folder
+from lerobot_depth_wm.hub.model_card import CARD_FILE, CardMetric, build_model_card
+from lerobot_depth_wm.common.pretrained_files import BRANCH_SUFFIXES, CONFIG_FILE, TRAIN_CONFIG_FILE, check_pretrained_files
 
 if TYPE_CHECKING:
     from lerobot.configs.train import TrainPipelineConfig

@@ -19,7 +19,7 @@ import shutil
 import tempfile
 from pathlib import Path
 
-from lerobot_depth_wm.errors import CheckpointError
+from lerobot_depth_wm.common.errors import CheckpointError
 
 POLICY_TYPE = "depth_lewm"
 CONFIG_FILE = "config.json"

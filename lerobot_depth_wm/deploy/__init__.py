@@ -1,0 +1,1 @@
+"""Deployment: the merged export, ONNX, the compiled frame step and AOTInductor packages."""

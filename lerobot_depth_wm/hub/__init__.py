@@ -1,0 +1,1 @@
+"""The Hugging Face Hub: repo ids and errors (access), dataset pushes, model repos and cards, push and pull."""
