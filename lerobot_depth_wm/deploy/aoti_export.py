@@ -16,7 +16,7 @@ package on the deployment machine or on one with the same CPU model, e.g. as the
 Packages are not pushed to the Hub (`depth-wm push` uploads the policy only).
 
 `depth-wm export CHECKPOINT OUT --aoti-monitor` packages the surprise monitor's step the same way
-(`surprise_step.pt2`, the graph of `monitor.online.SurpriseStep`); `SurpriseMonitor(OUT, compile=True)` and
+(`surprise_step.pt2`, the graph of `deploy.steps.SurpriseStep`); `SurpriseMonitor(OUT, compile=True)` and
 `depth-wm monitor OUT ... --compile` then load it instead of compiling.
 
 Start-up: most of the first package load in a process (~3 s of 3.4-4.4 s on a 2-core CPU) is inductor probing
@@ -47,8 +47,8 @@ from lerobot_depth_wm.deploy.compiled_step import (
 )
 from lerobot_depth_wm.common.errors import BatchError, CheckpointError, ConfigError
 from lerobot_depth_wm.model.teacher import cpu_identity  # the CPU's flags, also what picks AMX bf16
-from lerobot_depth_wm.monitor.online import SurpriseStep
-from lerobot_depth_wm.deploy.onnx_export import FrameStep
+from lerobot_depth_wm.deploy.steps import SurpriseStep
+from lerobot_depth_wm.deploy.steps import FrameStep
 
 PACKAGES = {FrameStep: ("frame_step", "--aoti"), SurpriseStep: ("surprise_step", "--aoti-monitor")}  # file stem, export flag
 

@@ -3,7 +3,7 @@
     step = compiled_frame_step(policy)                 # merged policy (DepthLewmPolicy.from_pretrained(export))
     latent, prediction = step(image, past_latents, action_blocks)   # float32 in, float32 out
 
-The same computation as `onnx_export.FrameStep` (encode the newest frame, predict the next latent), run by
+The same computation as `steps.FrameStep` (encode the newest frame, predict the next latent), run by
 PyTorch's inductor: the weights are frozen into the graph as constants (`freezing`), so oneDNN / inductor's
 C++ GEMM templates use AMX bf16 micro-kernels with the bias, GELU and residual adds fused into them
 (`max_autotune`), the elementwise ops between them become a few C++ loops, and a C++ wrapper calls the
@@ -37,7 +37,7 @@ from torch import Tensor, nn
 
 from lerobot_depth_wm.common.errors import ConfigError
 from lerobot_depth_wm.model.teacher import cpu_has_amx
-from lerobot_depth_wm.deploy.onnx_export import FrameStep
+from lerobot_depth_wm.deploy.steps import FrameStep
 
 PRECISIONS = {"bf16": torch.bfloat16, "fp32": torch.float32}  # and "auto": bf16 with AMX, fp32 without
 TOLERANCE = {"bf16": 2e-2, "fp32": 1e-4}  # max abs difference to the float32 PyTorch policy (tests)

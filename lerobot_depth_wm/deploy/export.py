@@ -51,7 +51,7 @@ def export_checkpoint(checkpoint_dir: Path, out_dir: Path, overwrite: bool = Fal
     source = find_pretrained_dir(checkpoint_dir)
     out_dir = check_output_dir(out_dir, [checkpoint_dir, source], flag="OUT_DIR", overwrite=overwrite)
     staging = staging_dir(out_dir)
-    # One export per OUT_DIR at a time; a full disk and SIGTERM / SIGHUP end in one line (safe_write.py).
+    # One export per OUT_DIR at a time; a full disk and SIGTERM / SIGHUP end in one line (common/safe_write.py).
     with writing(out_dir, what="OUT_DIR", staging=staging) as output:
         check_output_dir(out_dir, [checkpoint_dir, source], flag="OUT_DIR", overwrite=overwrite)  # again, locked
         check_pretrained_files(source, merged=False)  # ours and readable, before its size is read from it
@@ -89,8 +89,8 @@ def _export_locked(source: Path, out_dir: Path, staging: Path, onnx: bool, aoti:
             export_onnx(merged, staging / ONNX_NAME)
         if aoti or aoti_monitor:
             from lerobot_depth_wm.deploy.aoti_export import package_files, write_frame_step_package
-            from lerobot_depth_wm.monitor.online import SurpriseStep
-            from lerobot_depth_wm.deploy.onnx_export import FrameStep
+            from lerobot_depth_wm.deploy.steps import SurpriseStep
+            from lerobot_depth_wm.deploy.steps import FrameStep
 
             for step, what, wanted in ((FrameStep, "frame step", aoti), (SurpriseStep, "monitor's step", aoti_monitor)):
                 if not wanted:

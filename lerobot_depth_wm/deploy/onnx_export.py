@@ -16,37 +16,14 @@ import warnings
 from pathlib import Path
 
 import torch
-from torch import Tensor, nn
 
 from lerobot_depth_wm.common.errors import ConfigError
+from lerobot_depth_wm.deploy.steps import FrameStep
 
 ONNX_NAME = "model.onnx"
 INPUT_NAMES = ("image", "past_latents", "action_blocks")
 OUTPUT_NAMES = ("latent", "prediction")
 OPSET = 18
-
-
-class FrameStep(nn.Module):
-    """The deployed step of a world model (eval mode): one new RGB frame in, its latent and the next one out."""
-
-    def __init__(self, model: nn.Module):
-        super().__init__()
-        self.model = model  # LeWorldModel
-
-    def forward(self, image: Tensor, past_latents: Tensor, action_blocks: Tensor) -> tuple[Tensor, Tensor]:
-        B = image.shape[0]
-        h = self.model.encoder(image)  # (B, width)
-        z = self.model.projector(h).view(B, -1)  # (B, D)
-        history = torch.cat([past_latents, z[:, None]], dim=1)  # (B, N, D)
-        pred = self.model.predictor(history, self.model.condition(action_blocks))  # (B, N, D)
-        return z, pred[:, -1]
-
-    @staticmethod
-    def example_inputs(config, batch_size: int = 1) -> tuple[Tensor, Tensor, Tensor]:
-        """Inputs of the configured shape: a frame, N-1 past latents and N action blocks."""
-        S, N, D = config.image_size, config.history_size, config.embed_dim
-        fA = config.frameskip * config.action_dim
-        return torch.rand(batch_size, 3, S, S), torch.randn(batch_size, N - 1, D), torch.randn(batch_size, N, fA)
 
 
 def export_onnx(policy, path: Path) -> Path:

@@ -12,12 +12,12 @@ once. Actions are normalised with the checkpoint's saved preprocessor. Memory is
 N * frameskip actions.
 
 `compile=True` (CPU) runs each model step as one graph, `SurpriseStep` (encode the new frame, predict it from
-the history), compiled by torch.compile with frozen weights as the deployed frame step is (deploy.py; bf16
+the history), compiled by torch.compile with frozen weights as the deployed frame step is (deploy/compiled_step.py; bf16
 where the CPU has AMX under precision "auto", checked against the float32 model at start-up, eager with a
 warning where no C++ compiler exists). Compiling takes 1-2.5 minutes for the paper's 224-px model on 2 cores,
 once per process; the step is then 1.4x faster there (benchmarks/RESULTS.md, "Online surprise monitor"). A
 policy folder exported with `depth-wm export ... --aoti-monitor` holds that step compiled ahead of time for its
-CPU (`surprise_step.pt2`, aoti_export.py): it is loaded in seconds instead.
+CPU (`surprise_step.pt2`, deploy/aoti_export.py): it is loaded in seconds instead.
 """
 
 from __future__ import annotations
@@ -28,32 +28,10 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from torch import Tensor, nn
 
 from dataset_conversion.depth import crop_resize_rgb
 from lerobot_depth_wm.common.errors import ConfigError
-
-
-class SurpriseStep(nn.Module):
-    """One model step of the monitor (eval mode): the new frame's latent and the prediction of it from the
-    N latents before it (the same numbers as `policy.encode` and `policy.predict(...)[:, -1]`)."""
-
-    def __init__(self, model: nn.Module):
-        super().__init__()
-        self.model = model  # LeWorldModel
-
-    def forward(self, image: Tensor, history: Tensor, action_blocks: Tensor) -> tuple[Tensor, Tensor]:
-        B = image.shape[0]
-        z = self.model.projector(self.model.encoder(image)).view(B, -1)  # (B, 3, S, S) -> (B, D)
-        pred = self.model.predictor(history, self.model.condition(action_blocks))  # (B, N, D), (B, N, fA) -> (B, N, D)
-        return z, pred[:, -1]  # the prediction of this frame's latent
-
-    @staticmethod
-    def example_inputs(config, batch_size: int = 1) -> tuple[Tensor, Tensor, Tensor]:
-        """Inputs of the configured shape: a frame, N latents and N action blocks."""
-        S, N, D = config.image_size, config.history_size, config.embed_dim
-        fA = config.frameskip * config.action_dim
-        return torch.rand(batch_size, 3, S, S), torch.randn(batch_size, N, D), torch.randn(batch_size, N, fA)
+from lerobot_depth_wm.deploy.steps import SurpriseStep
 
 
 def compiled_monitor_step(model, precision: str = "auto", max_autotune: bool = True):
