@@ -7,7 +7,7 @@ reads nor minds; `LeRobotDataset.push_to_hub` uploads it and downloads bring it 
 Readers check a dataset before using it (`check_dataset`, one DatasetIntegrityError naming the first damaged
 file and the fix): `depth-wm eval` and `compare` (eval/data.py: load_dataset), `monitor` (dataset sources and
 --reference go through the same loader) and lerobot-train's pre-flight for depth_lewm runs
-(`check_training_data`, called from streaming.py's make_dataset wrapper). A check
+(`check_training_data`, called from train/streaming.py's make_dataset wrapper). A check
 - hashes every file the reader opens (meta/, data/, the videos of the keys it decodes) and compares it with
   the manifest, streaming each file (SHA-256 runs at ~1 GB/s; these are small files): no size-and-mtime
   shortcut, a flipped byte in the middle of a parquet file is found;

@@ -30,22 +30,23 @@ from lerobot.policies.pretrained import PreTrainedPolicy
 from lerobot.utils.constants import ACTION, OBS_STATE
 from lerobot.utils.device_utils import resolve_safetensors_device
 
-from lerobot_depth_wm.configuration_depth_lewm import DepthLewmConfig
+from lerobot_depth_wm import processor_depth_lewm  # noqa: F401  (registers the processor step saved pipelines name)
 from lerobot_depth_wm.common.distributed import global_share, world_size
 from lerobot_depth_wm.common.errors import BatchError, CheckpointError
-from lerobot_depth_wm.losses import SIGReg, depth_alignment_loss, prediction_loss
-from lerobot_depth_wm.model.latent_stats import between_episode_share, effective_rank
-from lerobot_depth_wm.model.replinear import is_branch_key, merged_state_dict
-from lerobot_depth_wm.model.teacher import encode_teacher, teacher_pass_dtype
-from lerobot_depth_wm.model.teacher_view import grayscale_view
-from lerobot_depth_wm.model.world_model import LeWorldModel
-from lerobot_depth_wm.model.planner import cem_plan
 from lerobot_depth_wm.common.pretrained_files import (
     SAFETENSORS_FIX,
     check_pretrained_files,
     load_config,
     read_safetensors_header,
 )
+from lerobot_depth_wm.configuration_depth_lewm import DepthLewmConfig
+from lerobot_depth_wm.losses import SIGReg, depth_alignment_loss, prediction_loss
+from lerobot_depth_wm.model.latent_stats import between_episode_share, effective_rank
+from lerobot_depth_wm.model.planner import cem_plan
+from lerobot_depth_wm.model.replinear import is_branch_key, merged_state_dict
+from lerobot_depth_wm.model.teacher import encode_teacher, teacher_pass_dtype
+from lerobot_depth_wm.model.teacher_view import grayscale_view
+from lerobot_depth_wm.model.world_model import LeWorldModel
 from lerobot_depth_wm.train import curves
 
 NORMALIZER_EPS = 1e-8  # LeRobot's NormalizerProcessorStep default

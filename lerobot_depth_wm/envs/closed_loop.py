@@ -91,7 +91,7 @@ class PolicyController:
     def __init__(self, path: str | Path, device: str = "cpu", cem_overrides: dict | None = None):
         from lerobot.policies.factory import make_pre_post_processors
 
-        from lerobot_depth_wm import DepthLewmPolicy
+        from lerobot_depth_wm.modeling_depth_lewm import DepthLewmPolicy
 
         self.policy = DepthLewmPolicy.from_pretrained(str(path)).to(device).eval()
         for key, value in (cem_overrides or {}).items():

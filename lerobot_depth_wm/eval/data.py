@@ -369,7 +369,7 @@ def load_policy(source: Source, device: str | None = None) -> EvalModel:
     """Load a depth_lewm pretrained folder (local, or downloaded from the Hub at its revision)."""
     from lerobot.processor import NormalizerProcessorStep, PolicyProcessorPipeline
 
-    from lerobot_depth_wm import DepthLewmPolicy  # registers the processor step the saved processors name
+    from lerobot_depth_wm.modeling_depth_lewm import DepthLewmPolicy  # registers the policy and its processor step
 
     if source.is_local:
         path = Path(source.location)

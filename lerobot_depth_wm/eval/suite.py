@@ -179,7 +179,7 @@ def _vo_raw_pixels(data: dict, options: EvalOptions, skipped: list[str]) -> dict
     return out
 
 
-@writes_output("out_dir", what="--out")  # one evaluation per --out at a time; full disk, signals: safe_write.py
+@writes_output("out_dir", what="--out")  # one evaluation per --out at a time; full disk, signals: common/safe_write.py
 def evaluate(policies, datasets, out_dir, options: EvalOptions | None = None, *, overwrite: bool = False) -> dict:
     """Evaluate every policy on every dataset and write results.json, report.md and the PNG plots.
 

@@ -4,7 +4,7 @@ Always the deployable model: RepLinear branches folded into the base weights (`D
 `config.json` with `replinear_rank = 0`, `model.safetensors` without branch tensors, the pre/post
 processors, `train_config.json` and a model card. Both ways of pushing produce these same files:
 
-    depth-wm push CHECKPOINT_OR_EXPORT OWNER/NAME          (hub.py: from any checkpoint or export)
+    depth-wm push CHECKPOINT_OR_EXPORT OWNER/NAME          (push_pull.py: from any checkpoint or export)
     lerobot-train ... --policy.repo_id=OWNER/NAME          (LeRobot's end-of-training push: the policy's
                                                             `push_model_to_hub` delegates here, LeRobot then
                                                             pushes the processors itself)
@@ -30,15 +30,14 @@ from lerobot_depth_wm.common.pretrained_files import BRANCH_SUFFIXES, CONFIG_FIL
 
 if TYPE_CHECKING:
     from lerobot.configs.train import TrainPipelineConfig
-
-    from lerobot_depth_wm.modeling_depth_lewm import DepthLewmPolicy
+    from lerobot.policies.pretrained import PreTrainedPolicy  # a DepthLewmPolicy: given, never imported here
 
 logger = logging.getLogger(__name__)
 
 PROCESSOR_PREFIXES = ("policy_preprocessor", "policy_postprocessor")
 
 
-def _merged_copy(policy: DepthLewmPolicy) -> DepthLewmPolicy:
+def _merged_copy(policy: PreTrainedPolicy) -> PreTrainedPolicy:
     merged = policy.merged()
     branch_keys = [k for k in merged.state_dict() if k.endswith(BRANCH_SUFFIXES)]
     if branch_keys or getattr(merged.config, "replinear_rank", 0) != 0:
@@ -50,7 +49,7 @@ def _merged_copy(policy: DepthLewmPolicy) -> DepthLewmPolicy:
 
 
 def stage_policy(
-    policy: DepthLewmPolicy,
+    policy: PreTrainedPolicy,
     out_dir: Path,
     *,
     repo_id: str,
@@ -92,7 +91,7 @@ def stage_policy(
 
 
 def push_policy_from_training(
-    policy: DepthLewmPolicy,
+    policy: PreTrainedPolicy,
     cfg: TrainPipelineConfig,
     peft_model=None,
     state_dict: dict | None = None,

@@ -17,7 +17,7 @@ from pathlib import Path
 
 from lerobot_depth_wm.common.errors import CheckpointError
 from lerobot_depth_wm.hub.access import ALLOWED_PATTERNS, check_repo_id, fail_fast_if_offline, hub_errors, upload_folder
-from lerobot_depth_wm.hub.model_card import card_metrics, load_results
+from lerobot_depth_wm.hub.card_metrics import card_metrics, load_results
 from lerobot_depth_wm.hub.model_repo import stage_policy
 from lerobot_depth_wm.common.pretrained_files import (
     CONFIG_FILE,
@@ -39,7 +39,7 @@ def stage_checkpoint(
     source: str | Path, out_dir: Path, *, repo_id: str, results: dict | None = None, results_model: str | None = None
 ) -> Path:
     """Load a checkpoint or export strictly, merge it, and stage its repo contents in `out_dir`."""
-    from lerobot_depth_wm import DepthLewmPolicy  # registers the policy type and its processor step
+    from lerobot_depth_wm.modeling_depth_lewm import DepthLewmPolicy  # registers the policy type and its processor step
 
     folder = find_pretrained_dir(source)
     raw_config = check_pretrained_files(folder, merged=False)
@@ -102,7 +102,7 @@ def pull_pretrained(repo_id: str, *, revision: str | None = None, out_dir: str |
     if out_dir is None:
         return _pull(repo_id, revision, None)
     out_dir = check_output_dir(out_dir, [], flag="--out", overwrite=True)  # local problems first, before any request
-    # One pull per --out at a time; a full disk and SIGTERM / SIGHUP end in one line (safe_write.py).
+    # One pull per --out at a time; a full disk and SIGTERM / SIGHUP end in one line (common/safe_write.py).
     with writing(out_dir, what="--out", staging=staging_dir(out_dir)):
         return _pull(repo_id, revision, check_output_dir(out_dir, [], flag="--out", overwrite=True))
 
@@ -134,7 +134,7 @@ def _pull(repo_id: str, revision: str | None, out_dir: Path | None) -> Path:
     try:
         folder = Path(path)
         check_pretrained_files(folder, merged=True)
-        from lerobot_depth_wm import DepthLewmPolicy
+        from lerobot_depth_wm.modeling_depth_lewm import DepthLewmPolicy
 
         DepthLewmPolicy.from_pretrained(str(folder))  # strict: raises CheckpointError on any mismatch
         if out_dir is None:
