@@ -8,9 +8,11 @@ schedule and its processor step register with LeRobot when LeRobot's plugin scan
 
 import importlib
 
+from lerobot_depth_wm.common import moved
 from lerobot_depth_wm.common.video_backend import quiet_torchcodec_probe
 
-quiet_torchcodec_probe()  # before LeRobot's config defaults probe torchcodec (see video_backend.py)
+quiet_torchcodec_probe()  # before LeRobot's config defaults probe torchcodec (see common/video_backend.py)
+moved.install()  # 0.1.0's module paths (lerobot_depth_wm.export, .hub, ...) keep working, with a warning
 
 _EXPORTS = {  # public name -> the module that defines (and registers) it
     "DepthLewmConfig": "configuration_depth_lewm",
@@ -22,7 +24,7 @@ __all__ = ["DepthLewmConfig", "DepthLewmPolicy", "make_depth_lewm_pre_post_proce
 
 def register() -> None:
     """Register `depth_lewm` (config type, LR schedule, processor step), the `depth_wm_goal` environment,
-    and the checks and PyAV decoding of `--dataset.streaming=true` runs (streaming.py) with LeRobot. Idempotent."""
+    and the checks and PyAV decoding of `--dataset.streaming=true` runs (train/streaming.py) with LeRobot. Idempotent."""
     for module in (*_EXPORTS.values(), "envs.config"):
         importlib.import_module(f"{__name__}.{module}")
     importlib.import_module(f"{__name__}.train.streaming").install()
