@@ -1,6 +1,6 @@
 """Hostile and malformed inputs against `depth-wm convert / export / push / pull / eval` and lerobot-train.
 
-Every case asserts what README "Failure behaviour" promises: exit code 1, exactly one `ERROR: ...` line that
+Every case asserts what docs/failure_behaviour.md promises: exit code 1, exactly one `ERROR: ...` line that
 names the offending file, key or flag, no traceback, no complete-looking output, and every file that
 existed before the command byte-identical afterwards (and nothing new next to it). The CLI runs
 in-process (`lerobot_depth_wm.cli.main`, the code behind the `depth-wm` script) so the corpus stays cheap.

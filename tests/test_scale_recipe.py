@@ -1,4 +1,4 @@
-"""The 8-GPU recipe (README "Training on several GPUs or machines"): configs/depth_lewm_paper_8gpu.json,
+"""The 8-GPU recipe (docs/training.md, "Training on several GPUs or machines"): configs/depth_lewm_paper_8gpu.json,
 parsed the way `torchrun --nproc_per_node 8 lerobot-train --config_path=...` parses it, is the paper's run
 (global batch 128, same optimiser, schedule and SIGReg) split over 8 processes. A dry run on CPU: nothing trains."""
 

@@ -212,7 +212,7 @@ def _lerobot_train(args: list[str], cwd) -> str:
     return out
 
 
-STREAM_FLAGS = [  # the README's streaming recipe on the tiny model
+STREAM_FLAGS = [  # the streaming recipe of docs/training.md on the tiny model
     "--dataset.streaming=true", "--dataset.video_backend=pyav", "--num_workers=1", "--policy.image_size=32",
     "--policy.encoder_depth=2", "--policy.predictor_depth=1", "--policy.device=cpu", "--policy.push_to_hub=false",
     "--batch_size=4", "--steps=1", "--save_freq=1", "--log_freq=1",

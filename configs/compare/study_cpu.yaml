@@ -5,7 +5,7 @@
 # interruption and finished trainings and evaluations are reused, an interrupted training resumes):
 #   depth-wm compare --config configs/compare/study_cpu.yaml      (writes outputs/study_cpu/report.md)
 #
-# Variants (README, "Comparing models"): vanilla LeWM; depth_reg (the paper: depth teacher 0.1 + RepLinear
+# Variants (docs/evaluation.md, "Comparing models"): vanilla LeWM; depth_reg (the paper: depth teacher 0.1 + RepLinear
 # rank 16); capacity_only (RepLinear 16, no teacher: is it the extra capacity?); depth_only (depth teacher,
 # no RepLinear); grayscale_teacher (the same teacher path, weight and rank as depth_reg, fed the frame's own
 # grayscale instead of its depth: is it geometry or any extra view?); dinov2_random (the frozen-DINOv2

@@ -4,7 +4,7 @@
 # on the built-in synthetic domains. Not part of CI. Run:
 #   depth-wm compare --config configs/compare/study_cpu_batch8.yaml (writes outputs/study_cpu_batch8/report.md)
 #
-# Variants (README, "Comparing models"): vanilla LeWM; depth_reg (the paper: depth teacher 0.1 + RepLinear
+# Variants (docs/evaluation.md, "Comparing models"): vanilla LeWM; depth_reg (the paper: depth teacher 0.1 + RepLinear
 # rank 16); capacity_only (RepLinear 16, no teacher: is it the extra capacity?); depth_only (depth teacher,
 # no RepLinear); grayscale_teacher (the same teacher path, weight and rank as depth_reg, fed the frame's own
 # grayscale instead of its depth: is it geometry or any extra view?); dinov2_random (the frozen-DINOv2

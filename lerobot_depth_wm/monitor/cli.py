@@ -221,7 +221,7 @@ def configure_monitor_parser(parser: argparse.ArgumentParser) -> None:
                         help="CPU: run each model step as one compiled graph: the policy folder's surprise_step.pt2 if "
                              "`depth-wm export ... --aoti-monitor` wrote one for this CPU (loads in ~3 s), else compiled by "
                              "torch.compile now (1-2.5 min on 2 cores). On a 2-core AVX2 CPU the step then ran 1.4x (224 px) "
-                             "to 2.2x (64 px) faster (README, Monitoring).")
+                             "to 2.2x (64 px) faster (docs/planning_and_monitoring.md, Monitoring).")
     parser.add_argument("--precision", choices=["auto", "bf16", "fp32"], default=None,
                         help="with --compile: the step's precision (default auto: bf16 on CPUs with AMX, fp32 elsewhere).")
     parser.add_argument("--no-autotune", action="store_true",
