@@ -174,7 +174,7 @@ def test_an_interrupted_compare_resumes_training_and_reuses_what_finished(tmp_pa
     config["train"]["args"] = ["--steps=9", "--save_freq=3", "--batch_size=4", "--log_freq=1"]
     config["evaluate"] = {"datasets": ["field", "again"],
                           "options": {"metrics": ["vo"], "n_bootstrap": 50}}
-    config["curves"] = {"datasets": ["field"], "probe_train": "field"}
+    config["curves"] = {"datasets": ["field"], "probe_train": "field", "vo_gap": 2}
     path = tmp_path / "cmp.yaml"
     path.write_text(yaml.safe_dump(config, sort_keys=False))  # variants train in their order: vanilla first
     cmd = [sys.executable, "-m", "lerobot_depth_wm.cli", "compare", "--config", str(path)]
@@ -202,6 +202,8 @@ def test_an_interrupted_compare_resumes_training_and_reuses_what_finished(tmp_pa
     assert "![learning curves](curves.png)" in report and (tmp_path / "cmp" / "eval" / "curves.png").is_file()
     held = json.loads((tmp_path / "cmp" / "eval" / "curves" / "depth_reg" / "heldout_curves.json").read_text())
     assert [r["step"] for r in held["rows"]] == [3, 6, 9]
+    curves_results = json.loads((tmp_path / "cmp" / "eval" / "curves" / "depth_reg" / "results.json").read_text())
+    assert curves_results["settings"]["vo_gap"] == 2  # the curves block's probe gap reaches the evaluation
 
     lines = []
     compare.run_comparison(config, log=lines.append)

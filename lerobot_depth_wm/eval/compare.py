@@ -40,6 +40,7 @@ Config (YAML; relative paths are relative to the working directory):
     curves:                         # optional: held-out learning curves from every checkpoint (--save_freq)
       datasets: [field_heldout, field_val]   # evaluate.datasets-style names
       probe_train: field_heldout    # the VO probe is fit on this dataset's training episodes
+      vo_gap: 5                     # optional: the probe pairs frames t and t+5 (default 1)
 """
 
 from __future__ import annotations
@@ -421,7 +422,8 @@ def run_curves_of(config: dict, seed: int | None, eval_dir: Path, log=print) -> 
 
     spec = config["curves"]
     datasets = {n: _dataset_source(config["datasets"][n]) for n in spec["datasets"]}
-    options = options_from_dict({"probe_train": spec["probe_train"], "n_bootstrap": spec.get("n_bootstrap", 200)})
+    options = options_from_dict({"probe_train": spec["probe_train"], "n_bootstrap": spec.get("n_bootstrap", 200),
+                                 "vo_gap": spec.get("vo_gap", 1)})
     for variant in config["variants"]:
         train_dir, out = train_dir_of(config, variant, seed), eval_dir / "curves" / variant
         steps = [s for s, _ in checkpoint_steps(train_dir)]
