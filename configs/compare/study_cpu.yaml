@@ -1,8 +1,10 @@
 # The CPU study: every variant of the seed paper's comparison and its open questions, 3 seeds, both kinds of
 # domain shift, on the built-in synthetic domains, with the CPU recipe of docs/results/recipe/
-# (configs/depth_lewm_cpu_study.json: batch 128, SIGReg's 1024 projections, lr 1e-3, 300 steps, the
-# decoded-frame cache; 24 long training episodes). Not part of CI. Run (resumable: re-run after an
-# interruption and finished trainings and evaluations are reused, an interrupted training resumes):
+# (configs/depth_lewm_cpu_study.json, trial D: batch 128, SIGReg's 1024 projections, LeWM's frameskip 5,
+# lr 1e-3, 300 steps, the decoded-frame cache; 24 long training episodes). The VO probe pairs frames t and t+5
+# (one model step) and a teleport jumps at least 60 frames (12 model steps). Not part of CI. Run (resumable:
+# re-run after an interruption and finished trainings and evaluations are reused, an interrupted training
+# resumes):
 #   depth-wm compare --config configs/compare/study_cpu.yaml      (writes outputs/study_cpu/report.md)
 #
 # Variants (docs/evaluation.md, "Comparing models"): vanilla LeWM; depth_reg (the paper: depth teacher 0.1 + RepLinear
@@ -76,7 +78,12 @@ variants:
     dinov2_random: {hidden_size: 192, num_hidden_layers: 2, num_attention_heads: 3, intermediate_size: 384,
                     patch_size: 8, image_size: 64}
 
-curves: {datasets: [field_heldout, field_val], probe_train: field_heldout}
+curves: {datasets: [field_heldout, field_val], probe_train: field_heldout, vo_gap: 5}
+
+plan:                                       # closed-loop goal reaching per variant and seed, with the random /
+  episodes: 10                              # zero / forward / oracle baselines (eval/plan_metric.py); the
+  env: {domain: field, episode_length: 60}  # demo's lighter CEM keeps it near a minute per model
+  cem: {cem_samples: 32, cem_elites: 4, cem_iterations: 3}
 
 evaluate:
   # `field` is evaluated so that the VO probe is fit on its training episodes (80 %; the rest are its own
@@ -86,7 +93,8 @@ evaluate:
     metrics: [vo, surprise, rollout, geometry]
     probe_train: field
     rollout: {horizons: [10, 20], max_windows: 500}
-    surprise: {teleport_min_gap: 20, max_clips: 600}
+    surprise: {teleport_min_gap: 60, max_clips: 600}
+    vo_gap: 5
 
 paper_table:                                # the paper's Table 1 domains: Aigen-val -> field_val,
   in_domain: [field_val]                    # TartanGround -> each kind of shift separately
