@@ -17,9 +17,9 @@
 # field_dusk (appearance shift of field, same geometry), offroad (geometry shift, TartanGround layout);
 # field_heldout (30 short episodes) fits the VO probe of the learning curves.
 #
-# Sizing (2-core AMD EPYC, docs/results/recipe/): ~5 s per step at batch 128 for vanilla, ~1.3x that for the
-# depth teacher's variants: 25-33 min per model, 18 models = about 9 hours of training, plus ~6 min of
-# evaluation per model. It will be interrupted: re-run the same command to continue.
+# Sizing (2-core AMD EPYC, seed 0 of this recipe, nothing else running): 17-22 min per model for 300 steps
+# (depth_reg 22.4, capacity_only 16.7, depth_only 20.9), so 18 models = about 6-7 hours of training, plus
+# ~6 min of evaluation per model. It will be interrupted: re-run the same command to continue.
 output_dir: outputs/study_cpu
 
 seeds: [0, 1, 2]                            # each variant trained once per seed (lerobot-train --seed=k)
