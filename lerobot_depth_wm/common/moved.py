@@ -82,7 +82,7 @@ def package_getattr(package: str):
         if name not in NOW_PACKAGES[package]:
             raise AttributeError(f"module {package!r} has no attribute {name!r}")
         value = old_name(package, name)
-        _warn(f"{package}.{name}", f"{MOVED_NAMES.get((package, name), new)}.{name}")
+        _warn(f"{package}.{name}", f"{new}.{name}")
         return value
 
     return __getattr__

@@ -89,8 +89,7 @@ def _export_locked(source: Path, out_dir: Path, staging: Path, onnx: bool, aoti:
             export_onnx(merged, staging / ONNX_NAME)
         if aoti or aoti_monitor:
             from lerobot_depth_wm.deploy.aoti_export import package_files, write_frame_step_package
-            from lerobot_depth_wm.deploy.steps import SurpriseStep
-            from lerobot_depth_wm.deploy.steps import FrameStep
+            from lerobot_depth_wm.deploy.steps import FrameStep, SurpriseStep
 
             for step, what, wanted in ((FrameStep, "frame step", aoti), (SurpriseStep, "monitor's step", aoti_monitor)):
                 if not wanted:
