@@ -58,9 +58,11 @@ def test_shipped_compare_configs_are_valid():
             assert "--policy.push_to_hub=false" in cmd and any(a.startswith("--config_path=") for a in cmd)
             assert (REPO_ROOT / config["train"]["config_path"]).is_file()
     study = compare.load_config(REPO_ROOT / "configs" / "compare" / "study_cpu.yaml")
-    assert set(study["variants"]) == set(ALL_VARIANTS) and study["seeds"] == [0, 1, 2]
+    # the study leaves out only the random-weight DINOv2 stand-in (a frozen random-feature baseline)
+    assert set(study["variants"]) == set(ALL_VARIANTS) - {"dinov2_random"} and study["seeds"] == [0, 1, 2]
     assert {"field_val", "field_dusk", "offroad"} <= set(study["evaluate"]["datasets"])
-    for name, spec in ALL_VARIANTS.items():  # the test's variants are the study's, argument for argument
+    for name in study["variants"]:  # the test's variants are the study's, argument for argument
+        spec = ALL_VARIANTS[name]
         assert study["variants"][name]["args"] == spec["args"], name
 
 
@@ -79,6 +81,15 @@ def test_seeds_give_each_run_its_own_seed_and_folder(tmp_path, capsys):
         compare.validate_config(dict(config, paper_table={"out_of_domain": ["mars"]}))
     with pytest.raises(ConfigError, match=r"paper_table.model 'depth_only' is not one of the variants"):
         compare.validate_config(dict(config, paper_table={"model": "depth_only"}))
+
+
+def test_report_only_needs_a_finished_seed(tmp_path):
+    config = dict(_tiny_config(tmp_path, tmp_path / "f", tmp_path / "o"), seeds=[0, 1])
+    with pytest.raises(compare.CompareError, match=r"no seed of \[0, 1\] has a finished evaluation"):
+        compare.report_finished_seeds(config)
+    config.pop("seeds")
+    with pytest.raises(compare.CompareError, match="has no `seeds:`"):
+        compare.report_finished_seeds(config)
 
 
 def test_compare_config_errors_name_the_field(tmp_path):
@@ -149,6 +160,12 @@ def test_compare_trains_every_variant_per_seed_exports_merged_evaluates_and_aggr
     assert "paper's direction reproduced" in report and "grayscale_teacher" in report
     assert json.loads((out / "results.json").read_text())["baseline"] == "vanilla"
     assert (out / "eval" / "seed3" / "report.md").is_file() and (out / "eval" / "seed3" / "rollout.png").is_file()
+    # --report-only on a study that asks for one more seed: the finished seed is reported, the other is
+    # named as missing, and nothing is trained for it
+    partial = compare.report_finished_seeds(dict(config, seeds=[3, 4]), log=lambda _: None)
+    assert partial["seeds"] == [3] and partial["seeds_not_finished"] == [4]
+    assert "**Partial report**: seeds 4 have not finished" in (out / "report.md").read_text()
+    assert not (out / "train" / "seed4").exists() and not (out / "eval" / "seed4").exists()
     # a second run reuses the trained checkpoints and exports (no lerobot-train), and re-evaluates
     lines = []
     compare.run_comparison(config, log=lines.append)

@@ -10,15 +10,15 @@
 # Variants (docs/evaluation.md, "Comparing models"): vanilla LeWM; depth_reg (the paper: depth teacher 0.1 + RepLinear
 # rank 16); capacity_only (RepLinear 16, no teacher: is it the extra capacity?); depth_only (depth teacher,
 # no RepLinear); grayscale_teacher (the same teacher path, weight and rank as depth_reg, fed the frame's own
-# grayscale instead of its depth: is it geometry or any extra view?); dinov2_random (the frozen-DINOv2
-# reference's code path with RANDOM weights, since no pretrained weights are reachable offline: it is a
-# frozen random-feature baseline, NOT the paper's DINOv2 number).
+# grayscale instead of its depth: is it geometry or any extra view?). The frozen-DINOv2 reference is left out:
+# no pretrained DINOv2 weights are reachable offline, and its random-weight stand-in (`dinov2_random`, see
+# configs/compare/cpu_synthetic.yaml) is a frozen random-feature baseline the untrained row of every VO table already gives.
 # Domains: field (in-domain, robolog layout; 30 episodes of 500 frames -> 24 train + 6 field_val),
 # field_dusk (appearance shift of field, same geometry), offroad (geometry shift, TartanGround layout);
 # field_heldout (30 short episodes) fits the VO probe of the learning curves.
 #
 # Sizing (2-core AMD EPYC, seed 0 of this recipe, nothing else running): 17-22 min per model for 300 steps
-# (depth_reg 22.4, capacity_only 16.7, depth_only 20.9), so 18 models = about 6-7 hours of training, plus
+# (depth_reg 22.4, capacity_only 16.7, depth_only 20.9), so 15 models = about 5 hours of training, plus
 # ~6 min of evaluation per model. It will be interrupted: re-run the same command to continue.
 output_dir: outputs/study_cpu
 
@@ -73,10 +73,6 @@ variants:
     args: [--policy.replinear_rank=0]
   grayscale_teacher:                        # non-geometric control: depth_reg with the frame's grayscale as teacher
     args: [--policy.aux_teacher=grayscale]
-  dinov2_random:                            # frozen DINOv2 code path, RANDOM weights (offline stand-in)
-    args: [--policy.encoder_type=dinov2, --policy.depth_weight=0.0, --policy.replinear_rank=0]
-    dinov2_random: {hidden_size: 192, num_hidden_layers: 2, num_attention_heads: 3, intermediate_size: 384,
-                    patch_size: 8, image_size: 64}
 
 curves: {datasets: [field_heldout, field_val], probe_train: field_heldout, vo_gap: 5}
 

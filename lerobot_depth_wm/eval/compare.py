@@ -472,8 +472,40 @@ def aggregate_seeds(config: dict, per_seed: dict[int, dict], log=print) -> dict:
     agg = seeds_mod.write_aggregate(
         out, per_seed, baseline=table.get("baseline", "vanilla"), paper_model=table.get("model", "depth_reg"),
         domains={"in": list(table.get("in_domain", [])), "out": list(table.get("out_of_domain", []))},
+        planned_seeds=list(config.get("seeds", sorted(per_seed))),
     )
     log(f"[compare] wrote {out / 'report.md'} (across seeds {sorted(per_seed)})")
+    return agg
+
+
+def report_finished_seeds(config: dict, log=print) -> dict:
+    """The across-seed report of the seeds whose evaluation has finished; trains, exports and evaluates nothing.
+
+    For a long study that is still running (or was interrupted): a seed counts when every variant's export is
+    present and its evaluation is complete for those exact exports, datasets and settings (`reusable_results`).
+    The report names the seeds still missing. Writes only report.md, results.json and curves.png at the output
+    root, each atomically, so it may run beside the `depth-wm compare` that is training the other seeds.
+    """
+    if "seeds" not in config:
+        raise CompareError("--report-only aggregates seeds, and this compare config has no `seeds:`; "
+                           f"its report is {Path(config['output_dir']) / 'eval' / 'report.md'}")
+    out = Path(config["output_dir"]).absolute()
+    per_seed: dict[int, dict] = {}
+    for seed, sub in seed_runs(config):
+        exports = {v: out / "export" / sub / v for v in config["variants"]}
+        if not all((p / "model.safetensors").is_file() for p in exports.values()):
+            continue
+        results = reusable_results(out / "eval" / sub, evaluation_inputs(config, exports))
+        if results is not None:
+            per_seed[seed] = results
+    if not per_seed:
+        raise CompareError(f"no seed of {config['seeds']} has a finished evaluation under {out / 'eval'}; "
+                           "run `depth-wm compare` with this config first (it resumes where it stopped)")
+    log(f"[compare] seeds with a finished evaluation: {sorted(per_seed)} of {config['seeds']}")
+    agg = aggregate_seeds(config, per_seed, log)
+    if config.get("curves"):
+        plot_all_curves(config, out / "curves.png", sorted(per_seed))
+        _append_curves_to_report(out / "report.md", "curves.png")
     return agg
 
 
@@ -511,12 +543,19 @@ def configure_compare_parser(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--re-evaluate", action="store_true",
                         help="evaluate again even where an earlier run evaluated the same exports with the same "
                              "settings (finished trainings are still reused).")
+    parser.add_argument("--report-only", action="store_true",
+                        help="write the across-seed report.md / results.json / curves.png from the seeds whose "
+                             "evaluation has finished, naming the seeds still missing; trains and evaluates "
+                             "nothing, so it can run while another `depth-wm compare` trains the other seeds.")
 
 
 def run_compare(args: argparse.Namespace) -> int:
     from lerobot_depth_wm.common.safe_write import output_lock
 
     config = load_config(args.config)
+    if args.report_only:  # a reader: it writes only the root report files, atomically, and takes no lock
+        report_finished_seeds(config)
+        return 0
     with contextlib.nullcontext() if args.dry_run else output_lock(config["output_dir"], "output_dir"):  # one per output_dir
         run_comparison(config, dry_run=args.dry_run, overwrite=args.re_evaluate)
     return 0

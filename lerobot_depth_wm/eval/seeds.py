@@ -128,6 +128,7 @@ def aggregate(
     baseline: str = "vanilla",
     paper_model: str = "depth_reg",
     domains: dict[str, list[str]] | None = None,
+    planned_seeds: list[int] | None = None,
 ) -> dict:
     """Aggregate per-seed results.json dictionaries ({seed: results}) into the across-seed results.
 
@@ -136,6 +137,7 @@ def aggregate(
         paper_model: the variant that stands for the paper's model in the Table 1 section.
         domains: {"in": [datasets], "out": [datasets]}: which evaluated datasets play the paper's in-domain
             validation (Aigen-val) and out-of-domain (TartanGround) roles; each paper row is repeated per dataset.
+        planned_seeds: every seed the study asked for; those missing from `per_seed` are listed as not finished.
     """
     seeds = sorted(per_seed)
     first = per_seed[seeds[0]]
@@ -171,6 +173,7 @@ def aggregate(
             })
     return {
         "seeds": seeds,
+        "seeds_not_finished": [s for s in planned_seeds or seeds if s not in per_seed],
         "models": models,
         "baseline": baseline,
         "paper_model": paper_model,
@@ -217,6 +220,9 @@ def render_markdown(agg: dict) -> str:
         f"Per-seed reports with episode-bootstrap intervals: eval/seed<k>/report.md.",
         "",
     ]
+    if agg.get("seeds_not_finished"):
+        parts += [f"**Partial report**: seeds {', '.join(map(str, agg['seeds_not_finished']))} have not finished "
+                  f"training and evaluation yet; re-run `depth-wm compare` with the same config to continue.", ""]
     if n < 2:
         parts += [f"Only {n} seed: no across-seed interval exists, every direction is inconclusive.", ""]
     if agg["paper_table1"]:
