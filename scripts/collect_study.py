@@ -1,0 +1,97 @@
+"""Copy a `depth-wm compare` study's reports, curves and timings from its output_dir into a docs folder.
+
+    python scripts/collect_study.py outputs/study_cpu docs/results/study_cpu
+
+What is copied (weights, datasets and checkpoints are not):
+  - report.md, results.json, curves.png at the root (the across-seed report; `--report-only` writes a partial one);
+  - per seed: eval/seed<k>/report.md, results.json, curves.png, plan/results.json, every variant's held-out
+    learning curves (curves/<variant>/heldout_curves.json), and the PNG plots of the first seed only;
+  - per seed and variant: the training curves (train/seed<k>/<variant>/curves.jsonl -> runs/seed<k>/<variant>.jsonl);
+  - timings.md: the machine and the minutes each training took, from the wall clock of its curves.jsonl
+    (a pause longer than MAX_STEP_S between two logged steps, or a step logged again, is an interruption: the
+    pause is not counted, and steps trained twice count once).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import shutil
+from pathlib import Path
+
+MAX_STEP_S = 300.0  # longer than any step: a gap this long is the run being stopped and resumed later
+
+
+def cpu_name() -> str:
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or "unknown CPU"
+
+
+def training_minutes(curves: Path) -> tuple[float, int, int]:
+    """(minutes of training, steps, interruptions) from a curves.jsonl's wall clock.
+
+    A resumed run logs the steps after its checkpoint again; each step's time is that of its last logging
+    (the run whose weights were kept), the first step after a resume (start-up included) counts at the median.
+    """
+    rows = [json.loads(line) for line in curves.read_text().splitlines() if line.strip()]
+    step_s: dict[int, float | None] = {}
+    stops = 0
+    for prev, row in zip([None, *rows], rows):
+        gap = None if prev is None else row["wall_s"] - prev["wall_s"]
+        resumed = prev is not None and (row["step"] != prev["step"] + 1 or gap > MAX_STEP_S)
+        stops += resumed
+        step_s[row["step"]] = None if prev is None or resumed else gap
+    known = sorted(v for v in step_s.values() if v is not None)
+    median = known[len(known) // 2] if known else 0.0
+    return sum(median if v is None else v for v in step_s.values()) / 60.0, len(step_s), stops
+
+
+def copy(src: Path, dst: Path) -> None:
+    if src.is_file():
+        dst.parent.mkdir(parents=True, exist_ok=True)
+        shutil.copy2(src, dst)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("study", type=Path, help="the compare config's output_dir (e.g. outputs/study_cpu)")
+    parser.add_argument("dest", type=Path, help="where the copies go (e.g. docs/results/study_cpu)")
+    args = parser.parse_args()
+    if not (args.study / "train").is_dir():
+        parser.error(f"{args.study} holds no train/ folder: is it a `depth-wm compare` output_dir?")
+    for name in ("report.md", "results.json", "curves.png"):
+        copy(args.study / name, args.dest / name)
+    seeds = sorted(p.name for p in (args.study / "eval").glob("seed*") if p.is_dir()) if (args.study / "eval").is_dir() else []
+    for i, seed in enumerate(seeds):
+        src, dst = args.study / "eval" / seed, args.dest / seed
+        for name in ("report.md", "results.json", "curves.png", "plan/results.json"):
+            copy(src / name, dst / name)
+        for held in sorted(src.glob("curves/*/heldout_curves.json")):
+            copy(held, dst / "curves" / held.parent.name / held.name)
+        if i == 0:
+            for png in sorted(src.glob("*.png")):
+                copy(png, dst / png.name)
+    rows = []
+    for run in sorted((args.study / "train").glob("seed*/*/curves.jsonl")):
+        seed, variant = run.parent.parent.name, run.parent.name
+        copy(run, args.dest / "runs" / seed / f"{variant}.jsonl")
+        minutes, steps, stops = training_minutes(run)
+        rows.append(f"| {seed} | {variant} | {steps} | {minutes:.1f} | {stops} |")
+    timings = ["# Training time per model", "", f"Machine: {cpu_name()}, {os.cpu_count()} "
+               f"cores, no GPU. Minutes from each run's curves.jsonl wall clock; where the study was stopped and "
+               "resumed (interruptions), the pause is not counted and steps trained twice count once.", "",
+               "| seed | variant | steps | minutes | interruptions |", "|---|---|---|---|---|", *rows, ""]
+    args.dest.mkdir(parents=True, exist_ok=True)
+    (args.dest / "timings.md").write_text("\n".join(timings))
+    print(f"copied {args.study} -> {args.dest} ({len(seeds)} evaluated seeds, {len(rows)} training runs)")
+
+
+if __name__ == "__main__":
+    main()
