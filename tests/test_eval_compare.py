@@ -164,7 +164,7 @@ def test_compare_trains_every_variant_per_seed_exports_merged_evaluates_and_aggr
     # named as missing, and nothing is trained for it
     partial = compare.report_finished_seeds(dict(config, seeds=[3, 4]), log=lambda _: None)
     assert partial["seeds"] == [3] and partial["seeds_not_finished"] == [4]
-    assert "**Partial report**: seeds 4 have not finished" in (out / "report.md").read_text()
+    assert "**Partial report**: seed 4 has not finished" in (out / "report.md").read_text()
     assert not (out / "train" / "seed4").exists() and not (out / "eval" / "seed4").exists()
     # a second run reuses the trained checkpoints and exports (no lerobot-train), and re-evaluates
     lines = []

@@ -221,8 +221,10 @@ def render_markdown(agg: dict) -> str:
         "",
     ]
     if agg.get("seeds_not_finished"):
-        parts += [f"**Partial report**: seeds {', '.join(map(str, agg['seeds_not_finished']))} have not finished "
-                  f"training and evaluation yet; re-run `depth-wm compare` with the same config to continue.", ""]
+        missing = agg["seeds_not_finished"]
+        parts += [f"**Partial report**: {'seed' if len(missing) == 1 else 'seeds'} {', '.join(map(str, missing))} "
+                  f"{'has' if len(missing) == 1 else 'have'} not finished training and evaluation yet; re-run "
+                  "`depth-wm compare` with the same config to continue.", ""]
     if n < 2:
         parts += [f"Only {n} seed: no across-seed interval exists, every direction is inconclusive.", ""]
     if agg["paper_table1"]:
