@@ -228,3 +228,10 @@ def test_an_interrupted_compare_resumes_training_and_reuses_what_finished(tmp_pa
     assert "training" not in text and "resuming" not in text and "learning curves of" not in text
     assert "reusing the evaluation" in text
     assert (tmp_path / "cmp" / "eval" / "report.md").read_text() == report
+
+    # other curves settings: the curves are computed again (the same checkpoints alone do not make them reusable)
+    lines = []
+    compare.run_comparison(dict(config, curves=dict(config["curves"], vo_gap=1)), log=lines.append)
+    assert "learning curves of vanilla" in "\n".join(lines) and "training" not in "\n".join(lines)
+    held = json.loads((tmp_path / "cmp" / "eval" / "curves" / "vanilla" / "results.json").read_text())
+    assert held["settings"]["vo_gap"] == 1

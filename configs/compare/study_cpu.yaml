@@ -14,8 +14,7 @@
 # no pretrained DINOv2 weights are reachable offline, and its random-weight stand-in (`dinov2_random`, see
 # configs/compare/cpu_synthetic.yaml) is a frozen random-feature baseline the untrained row of every VO table already gives.
 # Domains: field (in-domain, robolog layout; 30 episodes of 500 frames -> 24 train + 6 field_val),
-# field_dusk (appearance shift of field, same geometry), offroad (geometry shift, TartanGround layout);
-# field_heldout (30 short episodes) fits the VO probe of the learning curves.
+# field_dusk (appearance shift of field, same geometry), offroad (geometry shift, TartanGround layout).
 #
 # Sizing (2-core AMD EPYC, seed 0 of this recipe, nothing else running): 17-22 min per model for 300 steps
 # (depth_reg 22.4, capacity_only 16.7, depth_only 20.9), so 15 models = about 5 hours of training, plus
@@ -36,13 +35,6 @@ datasets:
   field_val:
     root: outputs/study_cpu/data/field_val
     repo_id: local/synthetic_field_val
-  field_heldout:                            # the learning curves' probe set (never trained on)
-    root: outputs/study_cpu/data/field_heldout
-    repo_id: local/synthetic_field_heldout
-    convert:
-      source: synthetic
-      image_size: 64
-      synthetic: {domain: field, n_episodes: 30, n_frames: 100, image_size: 64, seed: 7}
   field_dusk:                               # appearance shift: field's geometry, other textures / light / sky
     root: outputs/study_cpu/data/field_dusk
     repo_id: local/synthetic_field_dusk
@@ -74,7 +66,11 @@ variants:
   grayscale_teacher:                        # non-geometric control: depth_reg with the frame's grayscale as teacher
     args: [--policy.aux_teacher=grayscale]
 
-curves: {datasets: [field_heldout, field_val], probe_train: field_heldout, vo_gap: 5}
+# Learning curves: every checkpoint through the report's own VO probe (fit on 80 % of field's training episodes,
+# scored on field_val), so the curve's last point is the report's number. A probe fit on short episodes of other
+# scenes (a field_heldout set of 100-frame episodes, as in docs/results/recipe/) scored below 0 on these 500-frame
+# episodes for every model while this probe scores 0.36-0.39 (seed 0): the linear map did not carry over.
+curves: {datasets: [field, field_val], probe_train: field, vo_gap: 5}
 
 plan:                                       # closed-loop goal reaching per variant and seed, with the random /
   episodes: 10                              # zero / forward / oracle baselines (eval/plan_metric.py); the

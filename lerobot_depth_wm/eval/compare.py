@@ -388,6 +388,7 @@ def run_comparison(
 
 
 EVAL_INPUTS = "compare_inputs.json"
+CURVES_INPUTS = "curves_inputs.json"
 
 
 def evaluation_inputs(config: dict, exports: dict[str, Path]) -> dict:
@@ -424,17 +425,21 @@ def run_curves_of(config: dict, seed: int | None, eval_dir: Path, log=print) -> 
     datasets = {n: _dataset_source(config["datasets"][n]) for n in spec["datasets"]}
     options = options_from_dict({"probe_train": spec["probe_train"], "n_bootstrap": spec.get("n_bootstrap", 200),
                                  "vo_gap": spec.get("vo_gap", 1)})
+    inputs = {"datasets": datasets, "probe_train": spec["probe_train"], "vo_gap": options.vo_gap,
+              "n_bootstrap": options.n_bootstrap}
     for variant in config["variants"]:
         train_dir, out = train_dir_of(config, variant, seed), eval_dir / "curves" / variant
         steps = [s for s, _ in checkpoint_steps(train_dir)]
-        try:
+        try:  # reused only for the same checkpoints AND the same curves settings
             done = [r["step"] for r in json.loads((out / HELDOUT_FILE).read_text())["rows"]]
+            same = json.loads((out / CURVES_INPUTS).read_text()) == json.loads(json.dumps(inputs))
         except (OSError, ValueError, KeyError):
-            done = None
-        if done == steps:
+            done, same = None, False
+        if done == steps and same:
             continue
         log(f"[compare] learning curves of {variant}: checkpoints {steps} on {list(datasets)}")
         heldout_curves(train_dir, datasets, out, options)
+        (out / CURVES_INPUTS).write_text(json.dumps(inputs, indent=2))  # last: marks these curves complete
     plot_all_curves(config, eval_dir / "curves.png", [seed])
 
 
