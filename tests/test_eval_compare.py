@@ -235,3 +235,16 @@ def test_an_interrupted_compare_resumes_training_and_reuses_what_finished(tmp_pa
     assert "learning curves of vanilla" in "\n".join(lines) and "training" not in "\n".join(lines)
     held = json.loads((tmp_path / "cmp" / "eval" / "curves" / "vanilla" / "results.json").read_text())
     assert held["settings"]["vo_gap"] == 1
+
+
+def test_vo_references_name_raw_pixels_and_untrained_of_the_plotted_dataset(tmp_path):
+    from lerobot_depth_wm.eval.curves import vo_references
+
+    held = tmp_path / "heldout_curves.json"
+    held.write_text(json.dumps({"rows": [], "vo_reference_rows": {
+        "oracle": {"field": 1.0, "field_val": 1.0},
+        "raw pixels": {"field": 0.37, "field_val": 0.33},
+        "untrained (step100)": {"field": 0.29, "field_val": 0.27}}}))
+    assert vo_references(held, "field_val") == {"raw pixels": 0.33, "untrained": 0.27}  # the oracle (1.0) is left out
+    assert vo_references(held, "offroad") == {}
+    assert vo_references(tmp_path / "missing.json", "field_val") == {}

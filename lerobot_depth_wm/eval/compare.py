@@ -445,7 +445,7 @@ def run_curves_of(config: dict, seed: int | None, eval_dir: Path, log=print) -> 
 
 def plot_all_curves(config: dict, path: Path, seeds: list[int | None]) -> Path:
     """curves.png: every variant (and seed) of the comparison, training terms and held-out checkpoints."""
-    from lerobot_depth_wm.eval.curves import HELDOUT_FILE, plot_learning_curves
+    from lerobot_depth_wm.eval.curves import HELDOUT_FILE, plot_learning_curves, vo_references
     from lerobot_depth_wm.train.curves import CURVES_FILE, read_curves
 
     out = Path(config["output_dir"]).absolute()
@@ -460,7 +460,11 @@ def plot_all_curves(config: dict, path: Path, seeds: list[int | None]) -> Path:
                 "heldout": json.loads(held.read_text())["rows"] if held.is_file() else [],
             }
     plot_dataset = [d for d in config["curves"]["datasets"] if d != config["curves"]["probe_train"]]
-    return plot_learning_curves(runs, path, plot_dataset[0] if plot_dataset else None)
+    dataset = plot_dataset[0] if plot_dataset else None
+    heldout_files = [out / "eval" / ("" if s is None else f"seed{s}") / "curves" / v / HELDOUT_FILE
+                     for s in seeds for v in config["variants"]]
+    refs = next((r for r in (vo_references(f, dataset) for f in heldout_files) if r), {})
+    return plot_learning_curves(runs, path, dataset, refs)
 
 
 def _append_curves_to_report(report: Path, image: str) -> None:

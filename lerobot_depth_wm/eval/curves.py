@@ -61,18 +61,35 @@ def heldout_curves(train_dir: Path, datasets: dict[str, str], out_dir: Path, opt
     return rows
 
 
-def plot_learning_curves(runs: dict[str, dict], path: Path, heldout_dataset: str | None = None) -> Path:
+def vo_references(heldout_file: Path, dataset: str | None) -> dict[str, float]:
+    """{"raw pixels": skill, "untrained": skill} on `dataset` from a heldout_curves.json (empty when absent)."""
+    try:
+        rows = json.loads(Path(heldout_file).read_text()).get("vo_reference_rows", {})
+    except (OSError, ValueError):
+        return {}
+    refs = {}
+    for name, per_dataset in rows.items():
+        label = "raw pixels" if name.startswith("raw pixels") else "untrained" if name.startswith("untrained") else None
+        value = per_dataset.get(dataset) if dataset else next(iter(per_dataset.values()), None)
+        if label and label not in refs and value is not None:
+            refs[label] = value
+    return refs
+
+
+def plot_learning_curves(runs: dict[str, dict], path: Path, heldout_dataset: str | None = None,
+                         references: dict[str, float] | None = None) -> Path:
     """One figure: training terms per step (top) and held-out checkpoints (bottom), one colour per run.
 
     Args:
         runs: {label: {"train": read_curves rows, "heldout": heldout_curves rows (may be empty)}}.
         heldout_dataset: which dataset's held-out values to draw (default: the first of each run's rows).
+        references: VO skills drawn as dotted lines in the VO panel (`vo_references`: raw pixels, untrained).
     """
     from lerobot_depth_wm.eval.plots import _colors, _save, plt
 
     fig, axes = plt.subplots(2, 4, figsize=(17, 7))
     titles = ["pred_loss", "sigreg_loss (dashed: Gaussian floor)", "batch effective rank",
-              "batch between-episode share", "held-out VO probe skill", "held-out effective rank",
+              "batch between-episode share", "held-out VO probe skill (dotted: references)", "held-out effective rank",
               "held-out between-episode share"]
     for color, (label, run) in zip(_colors(len(runs)), runs.items()):
         train = run.get("train") or []
@@ -95,6 +112,9 @@ def plot_learning_curves(runs: dict[str, dict], path: Path, heldout_dataset: str
         ax.grid(alpha=0.3)
     axes[0][1].set_yscale("log")
     axes[1][0].axhline(0, color="grey", lw=0.8)
+    for (name, value), style in zip((references or {}).items(), (":", "-.")):
+        axes[1][0].axhline(value, color="black", ls=style, lw=1)
+        axes[1][0].annotate(name, (1.0, value), xycoords=("axes fraction", "data"), ha="right", va="bottom", fontsize=8)
     axes[1][2].set_ylim(0, 1)
     axes[0][3].set_ylim(0, 1)
     axes[1][3].axis("off")
@@ -144,7 +164,8 @@ def run_curves(args: argparse.Namespace) -> int:
     with writing(args.out, what="--out"):  # one run per --out (its evaluate() re-enters the lock); full disk, signals
         rows = heldout_curves(args.train_dir, args.dataset, args.out, options)
         plot = plot_learning_curves({args.train_dir.name: {"train": read_curves(train_file), "heldout": rows}},
-                                    args.out / "curves.png", args.plot_dataset)
+                                    args.out / "curves.png", args.plot_dataset,
+                                    vo_references(args.out / HELDOUT_FILE, args.plot_dataset or next(iter(rows[0]["vo_skill"]), None)))
     for row in rows:
         print(f"step {row['step']:>6}: VO skill {json.dumps({k: round(v, 3) for k, v in row['vo_skill'].items()})}, "
               f"rank {json.dumps({k: round(v, 1) for k, v in row['effective_rank'].items()})}")
