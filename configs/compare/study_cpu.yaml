@@ -17,8 +17,9 @@
 # field_dusk (appearance shift of field, same geometry), offroad (geometry shift, TartanGround layout).
 #
 # Sizing (2-core AMD EPYC, seed 0 of this recipe, nothing else running): 17-22 min per model for 300 steps
-# (depth_reg 22.4, capacity_only 16.7, depth_only 20.9), so 15 models = about 5 hours of training, plus
-# ~6 min of evaluation per model. It will be interrupted: re-run the same command to continue.
+# (depth_reg 22.3, capacity_only 16.6, depth_only 20.8, grayscale_teacher 22.1), so 15 models = about 5 hours
+# of training, plus ~20 min per seed for its curves, evaluation and planning. It will be interrupted: re-run the
+# same command to continue; `--report-only` writes the report of the seeds that finished.
 output_dir: outputs/study_cpu
 
 seeds: [0, 1, 2]                            # each variant trained once per seed (lerobot-train --seed=k)
