@@ -17,21 +17,12 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import shutil
 from pathlib import Path
 
+from lerobot_depth_wm.model.teacher import cpu_identity
+
 MAX_STEP_S = 300.0  # longer than any step: a gap this long is the run being stopped and resumed later
-
-
-def cpu_name() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown CPU"
 
 
 def training_minutes(curves: Path) -> tuple[float, int, int]:
@@ -84,7 +75,7 @@ def main() -> None:
         copy(run, args.dest / "runs" / seed / f"{variant}.jsonl")
         minutes, steps, stops = training_minutes(run)
         rows.append(f"| {seed} | {variant} | {steps} | {minutes:.1f} | {stops} |")
-    timings = ["# Training time per model", "", f"Machine: {cpu_name()}, {os.cpu_count()} "
+    timings = ["# Training time per model", "", f"Machine: {cpu_identity()[0]}, {os.cpu_count()} "
                f"cores, no GPU. Minutes from each run's curves.jsonl wall clock; where the study was stopped and "
                "resumed (interruptions), the pause is not counted and steps trained twice count once.", "",
                "| seed | variant | steps | minutes | interruptions |", "|---|---|---|---|---|", *rows, ""]
