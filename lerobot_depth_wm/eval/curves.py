@@ -165,7 +165,7 @@ def run_curves(args: argparse.Namespace) -> int:
         rows = heldout_curves(args.train_dir, args.dataset, args.out, options)
         plot = plot_learning_curves({args.train_dir.name: {"train": read_curves(train_file), "heldout": rows}},
                                     args.out / "curves.png", args.plot_dataset,
-                                    vo_references(args.out / HELDOUT_FILE, args.plot_dataset or next(iter(rows[0]["vo_skill"]), None)))
+                                    vo_references(args.out / HELDOUT_FILE, args.plot_dataset))
     for row in rows:
         print(f"step {row['step']:>6}: VO skill {json.dumps({k: round(v, 3) for k, v in row['vo_skill'].items()})}, "
               f"rank {json.dumps({k: round(v, 1) for k, v in row['effective_rank'].items()})}")
