@@ -1,15 +1,19 @@
 """Copy a `depth-wm compare` study's reports, curves and timings from its output_dir into a docs folder.
 
-    python scripts/collect_study.py outputs/study_cpu docs/results/study_cpu
+    python scripts/collect_study.py --config configs/compare/study_cpu.yaml outputs/study_cpu docs/results/study_cpu
 
 What is copied (weights, datasets and checkpoints are not):
   - report.md, results.json, curves.png at the root (the across-seed report; `--report-only` writes a partial one);
   - per seed: eval/seed<k>/report.md, results.json, curves.png, plan/results.json, every variant's held-out
     learning curves (curves/<variant>/heldout_curves.json), and the PNG plots of the first seed only;
-  - per seed and variant: the training curves (train/seed<k>/<variant>/curves.jsonl -> runs/seed<k>/<variant>.jsonl);
-  - timings.md: the machine and the minutes each training took, from the wall clock of its curves.jsonl
+  - per finished seed (its evaluation complete): seed<k>/study_inputs.json, the config's study definition
+    (`eval.compare.study_definition`), the exports' SHA-256, the machine and the code's commit, so that
+    `depth-wm compare --report-only --seeds-from <dest>` can pool the seed once the output_dir is gone;
+  - per seed and variant: the training curves (train/seed<k>/<variant>/curves.jsonl -> runs/seed<k>/<variant>.jsonl),
+    and the machine each was trained on (runs/machines.json; runs collected earlier keep theirs);
+  - timings.md: the minutes each training in <dest>/runs took, from the wall clock of its curves.jsonl
     (a pause longer than MAX_STEP_S between two logged steps, or a step logged again, is an interruption: the
-    pause is not counted, and steps trained twice count once).
+    pause is not counted, and steps trained twice count once), with its machine.
 """
 
 from __future__ import annotations
@@ -18,9 +22,11 @@ import argparse
 import json
 import os
 import shutil
+import subprocess
 from pathlib import Path
 
-from lerobot_depth_wm.model.teacher import cpu_identity
+from lerobot_depth_wm.eval.compare import EVAL_INPUTS, SEED_RECORD, load_config, study_definition
+from lerobot_depth_wm.model.teacher import cpu_has_amx, cpu_identity
 
 MAX_STEP_S = 300.0  # longer than any step: a gap this long is the run being stopped and resumed later
 
@@ -50,13 +56,27 @@ def copy(src: Path, dst: Path) -> None:
         shutil.copy2(src, dst)
 
 
+def this_machine() -> str:
+    return f"{cpu_identity()[0]}{' (AMX)' if cpu_has_amx() else ''}, {os.cpu_count()} cores"
+
+
+def code_commit() -> str | None:
+    proc = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, cwd=Path(__file__).parent)
+    return proc.stdout.strip() if proc.returncode == 0 and proc.stdout.strip() else None
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--config", required=True, type=Path,
+                        help="the compare config that made the study: its study definition is recorded with every "
+                             "finished seed (seed<k>/study_inputs.json)")
     parser.add_argument("study", type=Path, help="the compare config's output_dir (e.g. outputs/study_cpu)")
     parser.add_argument("dest", type=Path, help="where the copies go (e.g. docs/results/study_cpu)")
     args = parser.parse_args()
     if not (args.study / "train").is_dir():
         parser.error(f"{args.study} holds no train/ folder: is it a `depth-wm compare` output_dir?")
+    study = study_definition(load_config(args.config))
+    machine = this_machine()
     for name in ("report.md", "results.json", "curves.png"):
         copy(args.study / name, args.dest / name)
     seeds = sorted(p.name for p in (args.study / "eval").glob("seed*") if p.is_dir()) if (args.study / "eval").is_dir() else []
@@ -69,16 +89,28 @@ def main() -> None:
         if i == 0:
             for png in sorted(src.glob("*.png")):
                 copy(png, dst / png.name)
-    rows = []
+        if (src / EVAL_INPUTS).is_file():  # written last by compare: this seed's evaluation is complete
+            record = {"study": study, "exports": json.loads((src / EVAL_INPUTS).read_text())["exports"],
+                      "machine": machine, "commit": code_commit()}
+            (dst / SEED_RECORD).write_text(json.dumps(record, indent=2) + "\n")
+    machines_file = args.dest / "runs" / "machines.json"
+    machines = json.loads(machines_file.read_text()) if machines_file.is_file() else {}
     for run in sorted((args.study / "train").glob("seed*/*/curves.jsonl")):
         seed, variant = run.parent.parent.name, run.parent.name
         copy(run, args.dest / "runs" / seed / f"{variant}.jsonl")
+        machines[f"{seed}/{variant}"] = machine
+    if machines:
+        machines_file.parent.mkdir(parents=True, exist_ok=True)
+        machines_file.write_text(json.dumps(dict(sorted(machines.items())), indent=2) + "\n")
+    rows = []
+    for run in sorted((args.dest / "runs").glob("seed*/*.jsonl")):
+        seed, variant = run.parent.name, run.stem
         minutes, steps, stops = training_minutes(run)
-        rows.append(f"| {seed} | {variant} | {steps} | {minutes:.1f} | {stops} |")
-    timings = ["# Training time per model", "", f"Machine: {cpu_identity()[0]}, {os.cpu_count()} "
-               f"cores, no GPU. Minutes from each run's curves.jsonl wall clock; where the study was stopped and "
-               "resumed (interruptions), the pause is not counted and steps trained twice count once.", "",
-               "| seed | variant | steps | minutes | interruptions |", "|---|---|---|---|---|", *rows, ""]
+        rows.append(f"| {seed} | {variant} | {steps} | {minutes:.1f} | {stops} | {machines.get(f'{seed}/{variant}', '?')} |")
+    timings = ["# Training time per model", "",
+               "Minutes from each run's curves.jsonl wall clock; where the study was stopped and resumed "
+               "(interruptions), the pause is not counted and steps trained twice count once. No GPU.", "",
+               "| seed | variant | steps | minutes | interruptions | machine |", "|---|---|---|---|---|---|", *rows, ""]
     args.dest.mkdir(parents=True, exist_ok=True)
     (args.dest / "timings.md").write_text("\n".join(timings))
     print(f"copied {args.study} -> {args.dest} ({len(seeds)} evaluated seeds, {len(rows)} training runs)")

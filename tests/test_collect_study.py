@@ -6,7 +6,10 @@ import json
 import subprocess
 import sys
 
+import yaml
+
 from conftest import REPO_ROOT
+from lerobot_depth_wm.eval import compare
 
 
 def _curves(path, segments):
@@ -19,6 +22,20 @@ def _curves(path, segments):
     path.write_text("\n".join(lines) + "\n")
 
 
+def _config(tmp_path, study):
+    path = tmp_path / "study.yaml"
+    path.write_text(yaml.safe_dump({
+        "output_dir": str(study), "datasets": {"field": {"root": str(tmp_path / "field"), "repo_id": "local/field"}},
+        "train": {"dataset": "field", "config_path": str(REPO_ROOT / "configs" / "depth_lewm_cpu_study.json")},
+        "variants": {"vanilla": {"args": []}}, "evaluate": {"datasets": ["field"]}, "seeds": [0, 1]}))
+    return path
+
+
+def _collect(config, study, dest, **kw):
+    return subprocess.run([sys.executable, str(REPO_ROOT / "scripts" / "collect_study.py"), "--config", str(config),
+                           str(study), str(dest)], **kw)
+
+
 def test_collect_study_copies_reports_and_charges_each_kept_step_once(tmp_path):
     study, dest = tmp_path / "study", tmp_path / "docs"
     _curves(study / "train" / "seed0" / "vanilla" / "curves.jsonl", [(1, 10, 0.0, 6.0)])
@@ -28,19 +45,31 @@ def test_collect_study_copies_reports_and_charges_each_kept_step_once(tmp_path):
     (study / "eval" / "seed0" / "curves" / "vanilla" / "heldout_curves.json").write_text("{}")
     (study / "eval" / "seed0" / "report.md").write_text("# seed 0")
     (study / "eval" / "seed0" / "rollout.png").write_bytes(b"png")
+    (study / "eval" / "seed0" / compare.EVAL_INPUTS).write_text(json.dumps({"exports": {"vanilla": "ab12"}}))
+    (study / "eval" / "seed1").mkdir()  # evaluation not finished: no compare_inputs.json
     (study / "report.md").write_text("# across seeds")
-    subprocess.run([sys.executable, str(REPO_ROOT / "scripts" / "collect_study.py"), str(study), str(dest)], check=True)
+    # a run collected earlier, on another machine, whose output_dir is gone: kept, with its machine
+    _curves(dest / "runs" / "seed2" / "vanilla.jsonl", [(1, 4, 0.0, 60.0)])
+    (dest / "runs" / "machines.json").write_text(json.dumps({"seed2/vanilla": "Other CPU, 2 cores"}))
+    config = _config(tmp_path, study)
+    _collect(config, study, dest, check=True)
     assert (dest / "report.md").read_text() == "# across seeds"
     assert (dest / "seed0" / "report.md").is_file() and (dest / "seed0" / "rollout.png").is_file()
     assert (dest / "seed0" / "curves" / "vanilla" / "heldout_curves.json").is_file()
     assert (dest / "runs" / "seed0" / "depth_reg.jsonl").is_file()
-    rows = {line.split("|")[2].strip(): line.split("|")[3:6] for line in (dest / "timings.md").read_text().splitlines()
-            if line.startswith("| seed0")}
-    assert [c.strip() for c in rows["vanilla"]] == ["10", "1.0", "0"]  # 9 gaps of 6 s + the first at the median (6 s)
-    assert [c.strip() for c in rows["depth_reg"]] == ["10", "0.5", "1"]  # 10 steps at 3 s; the hour is not counted
+    # the finished seed carries the study definition it was run with, so it can be pooled later
+    record = json.loads((dest / "seed0" / compare.SEED_RECORD).read_text())
+    assert record["study"] == compare.study_definition(compare.load_config(config))
+    assert record["exports"] == {"vanilla": "ab12"} and "cores" in record["machine"]
+    assert not (dest / "seed1" / compare.SEED_RECORD).exists()
+    rows = {(line.split("|")[1].strip(), line.split("|")[2].strip()): [c.strip() for c in line.split("|")[3:7]]
+            for line in (dest / "timings.md").read_text().splitlines() if line.startswith("| seed")}
+    assert rows[("seed0", "vanilla")][:3] == ["10", "1.0", "0"]  # 9 gaps of 6 s + the first at the median (6 s)
+    assert rows[("seed0", "depth_reg")][:3] == ["10", "0.5", "1"]  # 10 steps at 3 s; the hour is not counted
+    assert rows[("seed0", "vanilla")][3] == record["machine"]
+    assert rows[("seed2", "vanilla")] == ["4", "4.0", "0", "Other CPU, 2 cores"]
 
 
 def test_collect_study_names_a_folder_that_is_not_a_study(tmp_path):
-    proc = subprocess.run([sys.executable, str(REPO_ROOT / "scripts" / "collect_study.py"), str(tmp_path), str(tmp_path / "d")],
-                          capture_output=True, text=True)
+    proc = _collect(_config(tmp_path, tmp_path), tmp_path, tmp_path / "d", capture_output=True, text=True)
     assert proc.returncode == 2 and "holds no train/ folder" in proc.stderr

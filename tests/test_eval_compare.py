@@ -3,8 +3,12 @@
 from __future__ import annotations
 
 import json
+import shutil
+import subprocess
+import sys
 
 import pytest
+import yaml
 
 from conftest import REPO_ROOT, TINY_MODEL
 from lerobot_depth_wm.common.errors import ConfigError
@@ -92,6 +96,26 @@ def test_report_only_needs_a_finished_seed(tmp_path):
         compare.report_finished_seeds(config)
 
 
+def test_a_collected_seed_is_pooled_only_from_the_same_study_definition(tmp_path):
+    config = dict(_tiny_config(tmp_path, tmp_path / "f", tmp_path / "o"), seeds=[0, 1])
+    folder = tmp_path / "docs" / "seed0"
+    folder.mkdir(parents=True)
+    assert compare.collected_seed(config, folder) is None  # no study_inputs.json: not a finished seed
+    (folder / compare.SEED_RECORD).write_text(json.dumps({"study": compare.study_definition(config)}))
+    with pytest.raises(compare.CompareError, match=r"seed0: a collected seed needs study_inputs.json .* results.json"):
+        compare.collected_seed(config, folder)
+    (folder / "results.json").write_text(json.dumps({"models": {}, "machine": "x"}))
+    assert compare.collected_seed(config, folder)["collected"] == {}
+    other = dict(config, evaluate=dict(config["evaluate"], options={"n_bootstrap": 10}),
+                 variants=dict(config["variants"], depth_only={"args": ["--policy.replinear_rank=0"]}))
+    with pytest.raises(compare.CompareError, match=r"another study definition .*\(evaluate, variants differ\)"):
+        compare.collected_seed(other, folder)
+    # the seeds themselves, the output_dir and datasets no seed uses are not part of the definition
+    same = dict(config, seeds=[5], output_dir=str(tmp_path / "elsewhere"),
+                datasets=dict(config["datasets"], unused={"repo_id": "local/unused"}))
+    assert compare.study_definition(same) == compare.study_definition(config)
+
+
 def test_compare_config_errors_name_the_field(tmp_path):
     good = _tiny_config(tmp_path, tmp_path / "f", tmp_path / "o")
     bad = dict(good, train=dict(good["train"], dataset="nope"))
@@ -170,6 +194,20 @@ def test_compare_trains_every_variant_per_seed_exports_merged_evaluates_and_aggr
     lines = []
     compare.run_comparison(config, log=lines.append)
     assert any("reusing" in line for line in lines) and not any("training" in line for line in lines)
+    # collected into a docs folder, the seed outlives its output_dir: --report-only --seeds-from pools it
+    (tmp_path / "study.yaml").write_text(yaml.safe_dump(config))
+    subprocess.run([sys.executable, str(REPO_ROOT / "scripts" / "collect_study.py"), "--config",
+                    str(tmp_path / "study.yaml"), str(out), str(tmp_path / "docs")], check=True)
+    before = json.loads((out / "results.json").read_text())
+    for name in ("eval", "export", "train"):
+        shutil.rmtree(out / name)
+    with pytest.raises(compare.CompareError, match="no seed of"):
+        compare.report_finished_seeds(config, log=lambda _: None)
+    pooled = compare.report_finished_seeds(dict(config, seeds=[3, 4]), log=lambda _: None, seeds_from=tmp_path / "docs")
+    assert pooled["seeds"] == [3] and pooled["seeds_not_finished"] == [4]
+    assert pooled["rows"] == before["rows"] and pooled["paper_table1"] == before["paper_table1"]
+    assert pooled["per_seed_results"]["3"].startswith(str(tmp_path / "docs" / "seed3" / "results.json"))
+    assert "Seeds read from a collected study folder" in (out / "report.md").read_text()
 
 
 @pytest.mark.slow

@@ -443,26 +443,34 @@ def run_curves_of(config: dict, seed: int | None, eval_dir: Path, log=print) -> 
     plot_all_curves(config, eval_dir / "curves.png", [seed])
 
 
-def plot_all_curves(config: dict, path: Path, seeds: list[int | None]) -> Path:
-    """curves.png: every variant (and seed) of the comparison, training terms and held-out checkpoints."""
+def plot_all_curves(config: dict, path: Path, seeds: list[int | None], seeds_from: dict[int, Path] | None = None) -> Path:
+    """curves.png: every variant (and seed) of the comparison, training terms and held-out checkpoints.
+
+    `seeds_from` maps a seed to its collected folder (`<dir>/seed<k>`, scripts/collect_study.py's layout: held-out
+    curves in `<dir>/seed<k>/curves/`, training curves in `<dir>/runs/seed<k>/`) where its output_dir is gone."""
     from lerobot_depth_wm.eval.curves import HELDOUT_FILE, plot_learning_curves, vo_references
     from lerobot_depth_wm.train.curves import CURVES_FILE, read_curves
 
     out = Path(config["output_dir"]).absolute()
+
+    def files(seed: int | None, variant: str) -> tuple[Path, Path]:  # (training curves, held-out curves)
+        if seed in (seeds_from or {}):
+            folder = Path(seeds_from[seed])
+            return folder.parent / "runs" / folder.name / f"{variant}.jsonl", folder / "curves" / variant / HELDOUT_FILE
+        sub = "" if seed is None else f"seed{seed}"
+        return train_dir_of(config, variant, seed) / CURVES_FILE, out / "eval" / sub / "curves" / variant / HELDOUT_FILE
+
     runs = {}
     for seed in seeds:
-        sub = "" if seed is None else f"seed{seed}"
         for variant in config["variants"]:
-            train_file = train_dir_of(config, variant, seed) / CURVES_FILE
-            held = out / "eval" / sub / "curves" / variant / HELDOUT_FILE
+            train_file, held = files(seed, variant)
             runs[variant + ("" if seed is None else f" s{seed}")] = {
                 "train": read_curves(train_file) if train_file.is_file() else [],
                 "heldout": json.loads(held.read_text())["rows"] if held.is_file() else [],
             }
     plot_dataset = [d for d in config["curves"]["datasets"] if d != config["curves"]["probe_train"]]
     dataset = plot_dataset[0] if plot_dataset else None
-    heldout_files = [out / "eval" / ("" if s is None else f"seed{s}") / "curves" / v / HELDOUT_FILE
-                     for s in seeds for v in config["variants"]]
+    heldout_files = [files(s, v)[1] for s in seeds for v in config["variants"]]
     refs = next((r for r in (vo_references(f, dataset) for f in heldout_files) if r), {})
     return plot_learning_curves(runs, path, dataset, refs)
 
@@ -474,24 +482,75 @@ def _append_curves_to_report(report: Path, image: str) -> None:
                           f"![learning curves]({image})\n")
 
 
-def aggregate_seeds(config: dict, per_seed: dict[int, dict], log=print) -> dict:
+def aggregate_seeds(config: dict, per_seed: dict[int, dict], log=print,
+                    seed_sources: dict[int, str] | None = None) -> dict:
     """The across-seed report (`eval.seeds`) at the output root: report.md + results.json."""
     table = config.get("paper_table") or {}
     out = Path(config["output_dir"]).absolute()
     agg = seeds_mod.write_aggregate(
         out, per_seed, baseline=table.get("baseline", "vanilla"), paper_model=table.get("model", "depth_reg"),
         domains={"in": list(table.get("in_domain", [])), "out": list(table.get("out_of_domain", []))},
-        planned_seeds=list(config.get("seeds", sorted(per_seed))),
+        planned_seeds=list(config.get("seeds", sorted(per_seed))), seed_sources=seed_sources,
     )
     log(f"[compare] wrote {out / 'report.md'} (across seeds {sorted(per_seed)})")
     return agg
 
 
-def report_finished_seeds(config: dict, log=print) -> dict:
+SEED_RECORD = "study_inputs.json"
+
+
+def study_definition(config: dict) -> dict:
+    """What a seed's numbers depend on apart from the seed itself: the datasets it is trained, evaluated and
+    curved on, the training recipe (the config_path file's content) and arguments, the variants, and the
+    evaluation, planning and curves settings. Two seeds with equal definitions belong to one study."""
+    curves = config.get("curves") or {}
+    used = sorted({config["train"]["dataset"], *config["evaluate"]["datasets"], *curves.get("datasets", [])})
+    recipe = config["train"].get("config_path")
+    return json.loads(json.dumps({
+        "datasets": {name: config["datasets"][name] for name in used},
+        "train": config["train"],
+        "recipe": json.loads(Path(recipe).read_text()) if recipe else None,
+        "variants": config["variants"],
+        "evaluate": config["evaluate"],
+        "plan": config.get("plan"),
+        "curves": config.get("curves"),
+    }))
+
+
+def collected_seed(config: dict, folder: Path) -> dict | None:
+    """A seed's results from a collected study folder (scripts/collect_study.py: `<folder>/study_inputs.json`,
+    results.json and plan/results.json), or None where the folder holds no finished seed. Raises CompareError
+    when the seed was run with another study definition: its numbers cannot be pooled with this config's."""
+    record_file = folder / SEED_RECORD
+    if not record_file.is_file():
+        return None
+    try:
+        record = json.loads(record_file.read_text())
+        study = record["study"]
+        results = json.loads((folder / "results.json").read_text())
+        if config.get("plan"):
+            results["plan"] = json.loads((folder / "plan" / "results.json").read_text())
+    except (OSError, ValueError, KeyError) as exc:
+        raise CompareError(f"{folder}: a collected seed needs {SEED_RECORD} (with `study`), results.json and, with "
+                           f"`plan:`, plan/results.json; reading them failed: {exc}. Collect the seed again with "
+                           "scripts/collect_study.py, or remove the folder.") from exc
+    current = study_definition(config)
+    differ = sorted(k for k in set(study) | set(current) if study.get(k) != current.get(k))
+    if differ:
+        raise CompareError(f"{record_file}: this seed was run with another study definition than the config's "
+                           f"({', '.join(differ)} differ), so its numbers cannot be pooled with the others. Train it "
+                           "again with this config, or point --seeds-from at a folder of the same study.")
+    return results | {"collected": {k: v for k, v in record.items() if k != "study"}}
+
+
+def report_finished_seeds(config: dict, log=print, seeds_from: Path | None = None) -> dict:
     """The across-seed report of the seeds whose evaluation has finished; trains, exports and evaluates nothing.
 
     For a long study that is still running (or was interrupted): a seed counts when every variant's export is
     present and its evaluation is complete for those exact exports, datasets and settings (`reusable_results`).
+    With `seeds_from` (a folder written by scripts/collect_study.py), a seed not finished under the output_dir
+    is read from `<seeds_from>/seed<k>/` when it was run with the same study definition (`collected_seed`): a
+    study longer than the life of one machine's outputs pools seeds trained at different times.
     The report names the seeds still missing. Writes only report.md, results.json and curves.png at the output
     root, each atomically, so it may run beside the `depth-wm compare` that is training the other seeds.
     """
@@ -500,20 +559,28 @@ def report_finished_seeds(config: dict, log=print) -> dict:
                            f"its report is {Path(config['output_dir']) / 'eval' / 'report.md'}")
     out = Path(config["output_dir"]).absolute()
     per_seed: dict[int, dict] = {}
+    sources: dict[int, str] = {}
+    collected: dict[int, Path] = {}
     for seed, sub in seed_runs(config):
         exports = {v: out / "export" / sub / v for v in config["variants"]}
-        if not all((p / "model.safetensors").is_file() for p in exports.values()):
-            continue
-        results = reusable_results(out / "eval" / sub, evaluation_inputs(config, exports))
-        if results is not None:
-            per_seed[seed] = results
+        if all((p / "model.safetensors").is_file() for p in exports.values()):
+            results = reusable_results(out / "eval" / sub, evaluation_inputs(config, exports))
+            if results is not None:
+                per_seed[seed] = results
+                continue
+        if seeds_from is not None and (results := collected_seed(config, Path(seeds_from) / sub)) is not None:
+            per_seed[seed], collected[seed] = results, Path(seeds_from) / sub
+            machine = results["collected"].get("machine")
+            sources[seed] = str(Path(seeds_from) / sub / "results.json") + (f" (trained on {machine})" if machine else "")
     if not per_seed:
-        raise CompareError(f"no seed of {config['seeds']} has a finished evaluation under {out / 'eval'}; "
+        where = out / "eval" if seeds_from is None else f"{out / 'eval'} or {seeds_from}"
+        raise CompareError(f"no seed of {config['seeds']} has a finished evaluation under {where}; "
                            "run `depth-wm compare` with this config first (it resumes where it stopped)")
-    log(f"[compare] seeds with a finished evaluation: {sorted(per_seed)} of {config['seeds']}")
-    agg = aggregate_seeds(config, per_seed, log)
+    log(f"[compare] seeds with a finished evaluation: {sorted(per_seed)} of {config['seeds']}"
+        + (f" ({', '.join(f'seed {s} from {src}' for s, src in sources.items())})" if sources else ""))
+    agg = aggregate_seeds(config, per_seed, log, seed_sources=sources)
     if config.get("curves"):
-        plot_all_curves(config, out / "curves.png", sorted(per_seed))
+        plot_all_curves(config, out / "curves.png", sorted(per_seed), collected)
         _append_curves_to_report(out / "report.md", "curves.png")
     return agg
 
@@ -556,14 +623,21 @@ def configure_compare_parser(parser: argparse.ArgumentParser) -> None:
                         help="write the across-seed report.md / results.json / curves.png from the seeds whose "
                              "evaluation has finished, naming the seeds still missing; trains and evaluates "
                              "nothing, so it can run while another `depth-wm compare` trains the other seeds.")
+    parser.add_argument("--seeds-from", type=Path, metavar="DIR",
+                        help="with --report-only: a study folder written by scripts/collect_study.py (e.g. "
+                             "docs/results/study_cpu); a seed not finished under the output_dir is read from "
+                             "DIR/seed<k>/ if it was run with the same study definition (DIR/seed<k>/"
+                             f"{SEED_RECORD}), so seeds trained on other machines or in other sessions are pooled.")
 
 
 def run_compare(args: argparse.Namespace) -> int:
     from lerobot_depth_wm.common.safe_write import output_lock
 
     config = load_config(args.config)
+    if args.seeds_from is not None and not args.report_only:
+        raise CompareError("--seeds-from only pools finished seeds into a report: use it with --report-only.")
     if args.report_only:  # a reader: it writes only the root report files, atomically, and takes no lock
-        report_finished_seeds(config)
+        report_finished_seeds(config, seeds_from=args.seeds_from)
         return 0
     with contextlib.nullcontext() if args.dry_run else output_lock(config["output_dir"], "output_dir"):  # one per output_dir
         run_comparison(config, dry_run=args.dry_run, overwrite=args.re_evaluate)

@@ -129,6 +129,7 @@ def aggregate(
     paper_model: str = "depth_reg",
     domains: dict[str, list[str]] | None = None,
     planned_seeds: list[int] | None = None,
+    seed_sources: dict[int, str] | None = None,
 ) -> dict:
     """Aggregate per-seed results.json dictionaries ({seed: results}) into the across-seed results.
 
@@ -138,6 +139,8 @@ def aggregate(
         domains: {"in": [datasets], "out": [datasets]}: which evaluated datasets play the paper's in-domain
             validation (Aigen-val) and out-of-domain (TartanGround) roles; each paper row is repeated per dataset.
         planned_seeds: every seed the study asked for; those missing from `per_seed` are listed as not finished.
+        seed_sources: where each seed's results.json was read when not from `eval/seed<k>/` (a collected study
+            folder), with the machine that trained it; named in the report.
     """
     seeds = sorted(per_seed)
     first = per_seed[seeds[0]]
@@ -185,7 +188,7 @@ def aggregate(
         "rows": rows,
         "paper_table1": paper_rows,
         "paper_rows_not_evaluated": not_evaluated,
-        "per_seed_results": {str(s): f"eval/seed{s}/results.json" for s in seeds},
+        "per_seed_results": {str(s): (seed_sources or {}).get(s, f"eval/seed{s}/results.json") for s in seeds},
     }
 
 
@@ -225,6 +228,11 @@ def render_markdown(agg: dict) -> str:
         parts += [f"**Partial report**: {'seed' if len(missing) == 1 else 'seeds'} {', '.join(map(str, missing))} "
                   f"{'has' if len(missing) == 1 else 'have'} not finished training and evaluation yet; re-run "
                   "`depth-wm compare` with the same config to continue.", ""]
+    collected = {s: src for s, src in agg["per_seed_results"].items() if not src.startswith("eval/")}
+    if collected:
+        parts += ["Seeds read from a collected study folder (trained and evaluated by an earlier run of the same "
+                  "study definition): " + "; ".join(f"seed {s}: {src}" for s, src in collected.items())
+                  + ".", ""]
     if n < 2:
         parts += [f"Only {n} seed: no across-seed interval exists, every direction is inconclusive.", ""]
     if agg["paper_table1"]:
