@@ -214,3 +214,23 @@ def test_centroid_separation_units():
     a = rng.standard_normal((20000, 4)) * 2.0
     b = rng.standard_normal((20000, 4)) * 2.0 + np.array([6.0, 0, 0, 0])
     assert geometry.centroid_separation(a, b) == pytest.approx(3.0, rel=0.03)  # 6 / sigma=2
+
+
+def test_the_evaluation_runs_blas_on_one_thread_and_gives_the_threads_back():
+    from threadpoolctl import threadpool_info, threadpool_limits
+
+    from lerobot_depth_wm.common.blas_threads import single_blas_thread
+    from lerobot_depth_wm.eval import suite
+
+    def blas_threads():
+        return [i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas"]
+
+    with threadpool_limits(limits=2, user_api="blas"):  # as a 2-core machine loads it, whatever this one has
+        before = blas_threads()
+        inside = single_blas_thread(blas_threads)()
+        assert before and inside == [1] * len(before) and blas_threads() == before
+        # the evaluation runs inside this wrapper (under its output lock), and a failure gives the threads back
+        assert suite.evaluate.__wrapped__.__code__ is single_blas_thread(blas_threads).__code__
+        with pytest.raises(ZeroDivisionError):
+            single_blas_thread(lambda: 1 / 0)()
+        assert blas_threads() == before

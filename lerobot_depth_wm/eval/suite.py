@@ -18,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
+from lerobot_depth_wm.common.blas_threads import single_blas_thread
 from lerobot_depth_wm.common.errors import ConfigError
 from lerobot_depth_wm.eval import geometry as geometry_mod
 from lerobot_depth_wm.eval import plots, report
@@ -180,6 +181,7 @@ def _vo_raw_pixels(data: dict, options: EvalOptions, skipped: list[str]) -> dict
 
 
 @writes_output("out_dir", what="--out")  # one evaluation per --out at a time; full disk, signals: common/safe_write.py
+@single_blas_thread  # 192-d linear algebra: OpenBLAS's threads only spin (common/blas_threads.py)
 def evaluate(policies, datasets, out_dir, options: EvalOptions | None = None, *, overwrite: bool = False) -> dict:
     """Evaluate every policy on every dataset and write results.json, report.md and the PNG plots.
 
