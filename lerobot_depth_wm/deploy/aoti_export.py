@@ -155,14 +155,29 @@ def _load_package(path: Path):
     """torch's AOTI loader. Where no C++ compiler exists (a robot may have none; loading needs none), inductor's
     vector-ISA probe, which the loader runs only to compare with the package's metadata, fails, and torch then
     warns that the package is "outdated" and loads it by its legacy route. `incompatibility` has compared the CPU
-    flags already, so there the probe is told to trust them (`cpp.vec_isa_ok`; nothing can compile in such a
-    process anyway)."""
+    flags already, so there the probe is told to trust them: `cpp.vec_isa_ok` for the base probe of each ISA,
+    and `_trusting_sub_probes` for the extra builds AVX-512 (bf16, VNNI) and AMX try on top of it (nothing can
+    compile in such a process anyway)."""
     from torch._inductor import config as inductor_config
 
-    no_compiler = cpp_compiler_problem() is not None
-    trust_flags = inductor_config.patch({"cpp.vec_isa_ok": True}) if no_compiler else contextlib.nullcontext()
-    with trust_flags:
+    if cpp_compiler_problem() is None:
         return torch._inductor.aoti_load_package(str(path))
+    with inductor_config.patch({"cpp.vec_isa_ok": True}), _trusting_sub_probes():
+        return torch._inductor.aoti_load_package(str(path))
+
+
+@contextlib.contextmanager
+def _trusting_sub_probes():
+    """Inductor's VecISA.check_build (compile a snippet using the ISA) answers yes while inside: the CPU's flags,
+    already checked against the package's, stand in for a compiler this process does not have."""
+    from torch._inductor import cpu_vec_isa
+
+    original = cpu_vec_isa.VecISA.check_build
+    cpu_vec_isa.VecISA.check_build = lambda self, code: True
+    try:
+        yield
+    finally:
+        cpu_vec_isa.VecISA.check_build = original
 
 
 class _BatchOne:
