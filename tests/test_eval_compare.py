@@ -116,6 +116,19 @@ def test_a_collected_seed_is_pooled_only_from_the_same_study_definition(tmp_path
     assert compare.study_definition(same) == compare.study_definition(config)
 
 
+def test_only_seeds_trains_just_the_named_seeds(tmp_path, capsys):
+    from lerobot_depth_wm.cli import main
+
+    config = dict(_tiny_config(tmp_path, tmp_path / "f", tmp_path / "o"), seeds=[0, 1, 2])
+    (tmp_path / "c.yaml").write_text(yaml.safe_dump(config))
+    assert main(["compare", "--config", str(tmp_path / "c.yaml"), "--dry-run", "--only-seeds", "2"]) == 0
+    out = capsys.readouterr().out
+    assert out.count("--seed=2") == 2 and "--seed=0" not in out and "--seed=1" not in out
+    assert main(["compare", "--config", str(tmp_path / "c.yaml"), "--dry-run", "--only-seeds", "5"]) != 0
+    printed = capsys.readouterr()
+    assert "--only-seeds 5: " in printed.out + printed.err and "plans seeds [0, 1, 2]; name some" in printed.out + printed.err
+
+
 def test_compare_config_errors_name_the_field(tmp_path):
     good = _tiny_config(tmp_path, tmp_path / "f", tmp_path / "o")
     bad = dict(good, train=dict(good["train"], dataset="nope"))

@@ -623,6 +623,10 @@ def configure_compare_parser(parser: argparse.ArgumentParser) -> None:
                         help="write the across-seed report.md / results.json / curves.png from the seeds whose "
                              "evaluation has finished, naming the seeds still missing; trains and evaluates "
                              "nothing, so it can run while another `depth-wm compare` trains the other seeds.")
+    parser.add_argument("--only-seeds", type=int, nargs="+", metavar="K",
+                        help="train and evaluate only these of the config's seeds (e.g. the one a collected study "
+                             "still lacks); its report then covers them alone, and --report-only --seeds-from "
+                             "pools them with the others.")
     parser.add_argument("--seeds-from", type=Path, metavar="DIR",
                         help="with --report-only: a study folder written by scripts/collect_study.py (e.g. "
                              "docs/results/study_cpu); a seed not finished under the output_dir is read from "
@@ -634,6 +638,13 @@ def run_compare(args: argparse.Namespace) -> int:
     from lerobot_depth_wm.common.safe_write import output_lock
 
     config = load_config(args.config)
+    if args.only_seeds is not None:
+        if "seeds" not in config or not set(args.only_seeds) <= set(config["seeds"]):
+            raise CompareError(f"--only-seeds {' '.join(map(str, args.only_seeds))}: {args.config} plans seeds "
+                               f"{config.get('seeds', 'none (no `seeds:`)')}; name some of those.")
+        if args.report_only:
+            raise CompareError("--only-seeds picks seeds to train; --report-only reports every planned seed that finished.")
+        config = dict(config, seeds=[s for s in config["seeds"] if s in args.only_seeds])
     if args.seeds_from is not None and not args.report_only:
         raise CompareError("--seeds-from only pools finished seeds into a report: use it with --report-only.")
     if args.report_only:  # a reader: it writes only the root report files, atomically, and takes no lock
