@@ -93,6 +93,12 @@ def main(argv: list[str] | None = None) -> int:
             message = getattr(err, "message", None) or f"interrupted by {signal.Signals(signum).name}."
             print(f"ERROR: {message}", file=sys.stderr)
             return 128 + signum
+        except Exception:
+            if (signum := safe_write.signal_fired()) is None:
+                raise
+            end_progress_lines()  # the signal's Interrupted was swallowed where it landed; this error is its echo
+            print(f"ERROR: interrupted by {signal.Signals(signum).name}.", file=sys.stderr)
+            return 128 + signum
 
 
 if __name__ == "__main__":

@@ -322,6 +322,32 @@ def test_a_signal_mid_eval_keeps_the_previous_results(sig, policy, dataset, tmp_
 
 
 @pytest.mark.slow
+def test_a_signal_swallowed_where_it_landed_is_still_the_interruption(tmp_path):
+    """SIGTERM during numpy's C-extension import comes back as an ImportError (seen mid-export): the writer
+    still reports the signal, removes its staging folder, and the command exits 128 + 15."""
+    from lerobot_depth_wm.common import safe_write
+
+    out, staging = tmp_path / "out", tmp_path / ".out.partial"
+
+    def import_that_swallows_the_signal():
+        try:
+            os.kill(os.getpid(), signal.SIGTERM)
+            time.sleep(5)  # the handler raises Interrupted here
+        except KeyboardInterrupt:
+            raise ImportError('PyCapsule_Import could not import module "datetime"') from None
+
+    with safe_write.signals_as_interrupt():
+        with pytest.raises(safe_write.Interrupted, match=r"interrupted by SIGTERM while writing --out .*out; the partial"):
+            with safe_write.writing(out, what="--out", staging=staging):
+                staging.mkdir()
+                import_that_swallows_the_signal()
+        assert not staging.exists() and not out.exists()
+    assert safe_write.signal_fired() is None  # the next command starts clean
+    with pytest.raises(ImportError):  # without a signal, the same error is just that error
+        with safe_write.signals_as_interrupt(), safe_write.writing(out, what="--out"):
+            raise ImportError("a real one")
+
+
 def test_sigterm_mid_training_then_resume_finishes(tmp_path, dataset):
     """lerobot-train's own process (LeRobot handles no signal): killed after its first checkpoint, the run
     resumes from `checkpoints/last` and finishes, the policy's step counter continuing."""

@@ -287,8 +287,11 @@ def writing(out: str | Path, *, what: str = "output", staging: str | Path | None
             full = disk_full_cause(err) if isinstance(err, Exception) and not isinstance(err, DiskFullError) else None
             if full is not None:
                 raise output.full_disk_error(*full) from err
-            if isinstance(err, KeyboardInterrupt) and not getattr(err, "message", None):
-                signum = getattr(err, "signum", signal.SIGINT)
+            if isinstance(err, KeyboardInterrupt):
+                signum = None if getattr(err, "message", None) else getattr(err, "signum", signal.SIGINT)
+            else:  # a signal whose Interrupted a C extension turned into another error (numpy mid-import does)
+                signum = signal_fired()
+            if signum is not None:
                 raise Interrupted(signum, f"interrupted by {signal.Signals(signum).name} while writing {what} {out}; "
                                           "the partial output was removed and nothing was written there.") from None
             raise
@@ -312,6 +315,16 @@ def writes_output(argument: str, *, what: str = "output"):
 
 
 # ----------------------------------------------------------------------------------------------- signals
+_FIRED: list[int] = []  # the signal `signals_as_interrupt` raised Interrupted for, while it is active
+
+
+def signal_fired() -> int | None:
+    """The signal `signals_as_interrupt` turned into Interrupted during this command, if any. An error raised
+    after it is that interruption: the Interrupted may have been swallowed where it landed (a C extension's
+    import turns it into an ImportError) and only its consequence reached the caller."""
+    return _FIRED[0] if _FIRED else None
+
+
 @contextlib.contextmanager
 def signals_as_interrupt() -> Iterator[None]:
     """SIGTERM and SIGHUP (and SIGINT) raise Interrupted in the main thread, once: a second signal during
@@ -320,12 +333,12 @@ def signals_as_interrupt() -> Iterator[None]:
     if threading.current_thread() is not threading.main_thread():
         yield
         return
-    fired: list[int] = []
+    _FIRED.clear()
 
     def handler(signum, frame):
-        if fired:
+        if _FIRED:
             return
-        fired.append(signum)
+        _FIRED.append(signum)
         raise Interrupted(signum)
 
     previous = {}
@@ -338,3 +351,4 @@ def signals_as_interrupt() -> Iterator[None]:
     finally:
         for sig, old in previous.items():
             signal.signal(sig, old)
+        _FIRED.clear()
