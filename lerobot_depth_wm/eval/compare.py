@@ -408,11 +408,16 @@ def reusable_results(eval_dir: Path, inputs: dict) -> dict | None:
     try:
         if json.loads((eval_dir / EVAL_INPUTS).read_text()) != json.loads(json.dumps(inputs)):
             return None
-        results = json.loads((eval_dir / "results.json").read_text())
-        if inputs.get("plan"):
-            results["plan"] = json.loads((eval_dir / "plan" / "results.json").read_text())
+        return read_results(eval_dir, bool(inputs.get("plan")))
     except (OSError, ValueError):
         return None
+
+
+def read_results(eval_dir: Path, with_plan: bool) -> dict:
+    """An evaluation folder's results.json, with its plan/results.json under "plan" when the study plans."""
+    results = json.loads((eval_dir / "results.json").read_text())
+    if with_plan:
+        results["plan"] = json.loads((eval_dir / "plan" / "results.json").read_text())
     return results
 
 
@@ -527,9 +532,7 @@ def collected_seed(config: dict, folder: Path) -> dict | None:
     try:
         record = json.loads(record_file.read_text())
         study = record["study"]
-        results = json.loads((folder / "results.json").read_text())
-        if config.get("plan"):
-            results["plan"] = json.loads((folder / "plan" / "results.json").read_text())
+        results = read_results(folder, bool(config.get("plan")))
     except (OSError, ValueError, KeyError) as exc:
         raise CompareError(f"{folder}: a collected seed needs {SEED_RECORD} (with `study`), results.json and, with "
                            f"`plan:`, plan/results.json; reading them failed: {exc}. Collect the seed again with "
