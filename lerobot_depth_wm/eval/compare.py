@@ -546,6 +546,12 @@ def collected_seed(config: dict, folder: Path) -> dict | None:
     return results | {"collected": {k: v for k, v in record.items() if k != "study"}}
 
 
+def _collected_source(folder: Path, results: dict) -> str:
+    """How the report names a seed read from a collected folder: its results.json and the machine it trained on."""
+    machine = results["collected"].get("machine")
+    return str(folder / "results.json") + (f" (trained on {machine})" if machine else "")
+
+
 def report_finished_seeds(config: dict, log=print, seeds_from: Path | None = None) -> dict:
     """The across-seed report of the seeds whose evaluation has finished; trains, exports and evaluates nothing.
 
@@ -562,8 +568,7 @@ def report_finished_seeds(config: dict, log=print, seeds_from: Path | None = Non
                            f"its report is {Path(config['output_dir']) / 'eval' / 'report.md'}")
     out = Path(config["output_dir"]).absolute()
     per_seed: dict[int, dict] = {}
-    sources: dict[int, str] = {}
-    collected: dict[int, Path] = {}
+    collected: dict[int, Path] = {}  # seed -> its folder under seeds_from, for the seeds read from there
     for seed, sub in seed_runs(config):
         exports = {v: out / "export" / sub / v for v in config["variants"]}
         if all((p / "model.safetensors").is_file() for p in exports.values()):
@@ -573,12 +578,11 @@ def report_finished_seeds(config: dict, log=print, seeds_from: Path | None = Non
                 continue
         if seeds_from is not None and (results := collected_seed(config, Path(seeds_from) / sub)) is not None:
             per_seed[seed], collected[seed] = results, Path(seeds_from) / sub
-            machine = results["collected"].get("machine")
-            sources[seed] = str(Path(seeds_from) / sub / "results.json") + (f" (trained on {machine})" if machine else "")
     if not per_seed:
         where = out / "eval" if seeds_from is None else f"{out / 'eval'} or {seeds_from}"
         raise CompareError(f"no seed of {config['seeds']} has a finished evaluation under {where}; "
                            "run `depth-wm compare` with this config first (it resumes where it stopped)")
+    sources = {seed: _collected_source(folder, per_seed[seed]) for seed, folder in collected.items()}
     log(f"[compare] seeds with a finished evaluation: {sorted(per_seed)} of {config['seeds']}"
         + (f" ({', '.join(f'seed {s} from {src}' for s, src in sources.items())})" if sources else ""))
     agg = aggregate_seeds(config, per_seed, log, seed_sources=sources)
