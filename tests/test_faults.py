@@ -321,7 +321,6 @@ def test_a_signal_mid_eval_keeps_the_previous_results(sig, policy, dataset, tmp_
     assert after == before
 
 
-@pytest.mark.slow
 def test_a_signal_swallowed_where_it_landed_is_still_the_interruption(tmp_path):
     """SIGTERM during numpy's C-extension import comes back as an ImportError (seen mid-export): the writer
     still reports the signal, removes its staging folder, and the command exits 128 + 15."""
@@ -348,6 +347,7 @@ def test_a_signal_swallowed_where_it_landed_is_still_the_interruption(tmp_path):
             raise ImportError("a real one")
 
 
+@pytest.mark.slow
 def test_sigterm_mid_training_then_resume_finishes(tmp_path, dataset):
     """lerobot-train's own process (LeRobot handles no signal): killed after its first checkpoint, the run
     resumes from `checkpoints/last` and finishes, the policy's step counter continuing."""
