@@ -88,17 +88,19 @@ def main(argv: list[str] | None = None) -> int:
             print(f"ERROR: {err}", file=sys.stderr)
             return 1
         except KeyboardInterrupt as err:  # Ctrl-C, SIGTERM, SIGHUP (safe_write.Interrupted)
-            end_progress_lines()
-            signum = getattr(err, "signum", signal.SIGINT)
-            message = getattr(err, "message", None) or f"interrupted by {signal.Signals(signum).name}."
-            print(f"ERROR: {message}", file=sys.stderr)
-            return 128 + signum
+            return _report_interrupt(getattr(err, "signum", signal.SIGINT), getattr(err, "message", None))
         except Exception:
             if (signum := safe_write.signal_fired()) is None:
                 raise
-            end_progress_lines()  # the signal's Interrupted was swallowed where it landed; this error is its echo
-            print(f"ERROR: interrupted by {signal.Signals(signum).name}.", file=sys.stderr)
-            return 128 + signum
+            # the signal's Interrupted was swallowed where it landed; this error is its echo
+            return _report_interrupt(signum)
+
+
+def _report_interrupt(signum: int, message: str | None = None) -> int:
+    """Print why the command stopped and return the shell's exit status for that signal (128 + signum)."""
+    end_progress_lines()
+    print(f"ERROR: {message or f'interrupted by {signal.Signals(signum).name}.'}", file=sys.stderr)
+    return 128 + signum
 
 
 if __name__ == "__main__":
