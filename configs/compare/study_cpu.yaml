@@ -19,7 +19,8 @@
 # Sizing (2-core AMD EPYC, seed 0 of this recipe, nothing else running): 17-22 min per model for 300 steps
 # (depth_reg 22.3, capacity_only 16.6, depth_only 20.8, grayscale_teacher 22.1), so 15 models = about 5 hours
 # of training, plus ~20 min per seed for its curves, evaluation and planning (the 2-core Intel Xeon, seed 1:
-# 16-19 min per model). It will be interrupted: re-run the same command to continue; `--report-only` writes the
+# 16-19 min per model; the EPYC of seed 2: 23.1 vanilla / capacity_only, 31.4-31.5 depth_reg / depth_only).
+# It will be interrupted: re-run the same command to continue; `--report-only` writes the
 # report of the seeds that finished. Where outputs/ does not outlive the machine, collect each finished seed
 # (scripts/collect_study.py --config ... outputs/study_cpu docs/results/study_cpu), train the missing ones with
 # `--only-seeds K`, and pool them with `--report-only --seeds-from docs/results/study_cpu`.
