@@ -1,4 +1,4 @@
-"""Plot the recipe trials run on the study's data (F, G, H) against the study's vanilla seed 0.
+"""Plot the recipe trials run on the study's data (F-I) against the study's vanilla seed 0.
 
     python scripts/plot_recipe_trials.py          # writes docs/results/recipe/curves_study_data.png
 
@@ -26,6 +26,8 @@ RUNS = {  # label -> (per-step training curves, held-out checkpoint curves)
                      RECIPE / "g_study_100steps/vanilla_heldout_curves.json"),
     "H: 48 episodes": (RECIPE / "h_study_48_episodes/vanilla_curves.jsonl",
                        RECIPE / "h_study_48_episodes/vanilla_heldout_curves.json"),
+    "I: 12 episodes of 1000 frames": (RECIPE / "i_study_12_long_episodes/vanilla_curves.jsonl",
+                                      RECIPE / "i_study_12_long_episodes/vanilla_heldout_curves.json"),
 }
 PANELS = ["batch effective rank (training)", "batch between-episode share (training)",
           "latent effective rank, field_val (held out)", "VO probe skill at gap 5, field_val"]
