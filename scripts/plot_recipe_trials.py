@@ -17,18 +17,16 @@ from pathlib import Path
 
 STUDY = Path("docs/results/study_cpu")
 RECIPE = Path("docs/results/recipe")
-RUNS = {  # label -> (per-step training curves, held-out checkpoint curves)
-    "study vanilla seed 0 (lr 1e-3, 300 steps, 24 episodes)": (
-        STUDY / "runs/seed0/vanilla.jsonl", STUDY / "seed0/curves/vanilla/heldout_curves.json"),
-    "F: lr 3e-3": (RECIPE / "f_study_lr3e-3/vanilla_curves.jsonl",
-                   RECIPE / "f_study_lr3e-3/vanilla_heldout_curves.json"),
-    "G: 100 steps": (RECIPE / "g_study_100steps/vanilla_curves.jsonl",
-                     RECIPE / "g_study_100steps/vanilla_heldout_curves.json"),
-    "H: 48 episodes": (RECIPE / "h_study_48_episodes/vanilla_curves.jsonl",
-                       RECIPE / "h_study_48_episodes/vanilla_heldout_curves.json"),
-    "I: 12 episodes of 1000 frames": (RECIPE / "i_study_12_long_episodes/vanilla_curves.jsonl",
-                                      RECIPE / "i_study_12_long_episodes/vanilla_heldout_curves.json"),
+TRIALS = {  # label -> the trial's folder in RECIPE (vanilla_curves.jsonl, vanilla_heldout_curves.json)
+    "F: lr 3e-3": "f_study_lr3e-3",
+    "G: 100 steps": "g_study_100steps",
+    "H: 48 episodes": "h_study_48_episodes",
+    "I: 12 episodes of 1000 frames": "i_study_12_long_episodes",
 }
+BASELINE = ("study vanilla seed 0 (lr 1e-3, 300 steps, 24 episodes)",
+            STUDY / "runs/seed0/vanilla.jsonl", STUDY / "seed0/curves/vanilla/heldout_curves.json")
+RUNS = [BASELINE] + [(label, RECIPE / folder / "vanilla_curves.jsonl", RECIPE / folder / "vanilla_heldout_curves.json")
+                     for label, folder in TRIALS.items()]  # (label, per-step curves, held-out checkpoint curves)
 PANELS = ["batch effective rank (training)", "batch between-episode share (training)",
           "latent effective rank, field_val (held out)", "VO probe skill at gap 5, field_val"]
 
@@ -44,7 +42,7 @@ def main() -> None:
     import matplotlib.pyplot as plt
 
     fig, axes = plt.subplots(1, 4, figsize=(18, 4))
-    for label, (steps_path, heldout_path) in RUNS.items():
+    for label, steps_path, heldout_path in RUNS:
         if not steps_path.exists():
             continue
         steps = [r for r in map(json.loads, steps_path.read_text().splitlines()) if "effective_rank" in r]
@@ -55,7 +53,7 @@ def main() -> None:
         hx = [h["step"] for h in held]
         axes[2].plot(hx, [h["effective_rank"]["field_val"] for h in held], "o-")
         axes[3].plot(hx, [h["vo_skill"]["field_val"] for h in held], "o-")
-    reference = json.loads(RUNS[next(iter(RUNS))][1].read_text())["vo_reference_rows"]
+    reference = json.loads(BASELINE[2].read_text())["vo_reference_rows"]
     untrained = next(v for k, v in reference.items() if k.startswith("untrained"))
     axes[3].axhline(reference["raw pixels"]["field_val"], color="gray", ls="--", label="raw pixels")
     axes[3].axhline(untrained["field_val"], color="gray", ls=":", label="untrained")
