@@ -20,7 +20,7 @@ import time
 import numpy as np
 from threadpoolctl import threadpool_info, threadpool_limits
 
-from lerobot_depth_wm.model.teacher import cpu_identity
+from lerobot_depth_wm.common.precision import cpu_identity
 
 
 def _spin(stop) -> None:

@@ -27,7 +27,6 @@ import argparse
 import dataclasses
 import json
 import os
-import platform
 import statistics
 import tempfile
 import time
@@ -36,7 +35,9 @@ from pathlib import Path
 import torch
 from torch.utils.flop_counter import FlopCounterMode
 
-from bench_train import CONFIGS, has_amx, load_config, synthetic_batch, sync
+from bench_train import CONFIGS, load_config, synthetic_batch, sync
+
+from lerobot_depth_wm.common.precision import cpu_description, has_fast_bf16
 
 from lerobot.optim import AdamWConfig
 
@@ -275,7 +276,7 @@ def bench_planning(name: str, device: str, n: int) -> None:
                      max_context=N)
 
     fns = {"fp32": lambda: plan(False)}
-    if device.startswith("cuda") or has_amx():
+    if has_fast_bf16(device):
         fns["bf16 autocast"] = lambda: plan(True)
     res = rounds(fns, n, device)
     print(f"\n[{name}] CEM {cfg.cem_samples} samples x {cfg.cem_iterations} iterations x horizon {cfg.cem_horizon}, "
@@ -299,22 +300,22 @@ def main() -> None:
     n = args.rounds or (10 if gpu else 3)
     torch.manual_seed(0)
     where = torch.cuda.get_device_name() if gpu else (
-        f"{platform.processor() or platform.machine()}, torch CPU capability {torch.backends.cpu.get_cpu_capability()}, "
-        f"AMX {'yes' if has_amx() else 'no'}")
+        f"{cpu_description()}, torch CPU capability {torch.backends.cpu.get_cpu_capability()}")
     print(f"device={args.device} ({where}) threads={torch.get_num_threads()} torch {torch.__version__}")
     if "train" in args.only:
         if gpu:
             bench_training("depth_lewm_paper", 128, args.device, ["bf16"], n)
         else:
-            precisions = ["fp32", "bf16"] if has_amx() else ["fp32"]  # bf16 matmuls without AMX are several times slower
-            if not has_amx():
-                print("(no AMX on this CPU: bf16 training rows skipped; the policy trains in float32 here)")
+            # bf16 rows where the CPU has native bf16 (common/precision.py); emulated bf16 is several times slower
+            precisions = ["fp32", "bf16"] if has_fast_bf16("cpu") else ["fp32"]
+            if len(precisions) == 1:
+                print("(no native bf16 on this CPU: bf16 training rows skipped; the policy trains in float32 here)")
             bench_training("depth_lewm_paper", 8, args.device, precisions, n)
-            bench_training("depth_lewm_cpu", 32, args.device, ["fp32"], n)
+            bench_training("depth_lewm_cpu", 32, args.device, precisions, n)
             # the CPU study's recipe at its own batch size, next to the same model on LeWM's encoder
             # (configs/depth_lewm_cpu_study.json, docs/results/recipe/)
             study_batch = json.loads((CONFIGS / "depth_lewm_cpu_study.json").read_text())["batch_size"]
-            bench_training("depth_lewm_cpu_study", study_batch, args.device, ["fp32"], n)
+            bench_training("depth_lewm_cpu_study", study_batch, args.device, precisions, n)
     if "deploy" in args.only:
         bench_deployment("depth_lewm_paper", args.device, n * 5)
     if "plan" in args.only:

@@ -15,7 +15,6 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
-import platform
 import time
 from pathlib import Path
 
@@ -26,7 +25,7 @@ from lerobot.configs.types import FeatureType, PolicyFeature
 
 from lerobot_depth_wm import DepthLewmConfig, DepthLewmPolicy
 from lerobot_depth_wm.deploy.export import merge_policy
-from lerobot_depth_wm.model.teacher import cpu_has_amx as has_amx  # AMX tiles: fast bf16 matmuls
+from lerobot_depth_wm.common.precision import cpu_description, has_fast_bf16  # the one rule for bf16
 
 CONFIGS = Path(__file__).resolve().parent.parent / "configs"
 
@@ -133,8 +132,8 @@ def main() -> None:
     gpu = args.device.startswith("cuda")
     warmup = 3 if gpu else 1
     torch.manual_seed(0)
-    where = torch.cuda.get_device_name() if gpu else f"{platform.processor() or platform.machine()}, " \
-        f"torch CPU capability {torch.backends.cpu.get_cpu_capability()}, AMX {'yes' if has_amx() else 'no'}"
+    where = torch.cuda.get_device_name() if gpu else \
+        f"{cpu_description()}, torch CPU capability {torch.backends.cpu.get_cpu_capability()}"
     print(f"device={args.device} ({where}) threads={torch.get_num_threads()}")
     for name in args.configs:
         cfg = load_config(name, args.device)

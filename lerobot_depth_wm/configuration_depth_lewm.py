@@ -20,6 +20,7 @@ from lerobot.optim import AdamWConfig, LRSchedulerConfig, OptimizerConfig
 from lerobot.utils.constants import ACTION, OBS_STATE
 
 from lerobot_depth_wm.common.errors import ConfigError
+from lerobot_depth_wm.common.precision import auto_dtype
 from lerobot_depth_wm.model.teacher_view import AUX_TEACHERS
 
 ENCODER_TYPES = ("vit", "dinov2")
@@ -142,7 +143,8 @@ class DepthLewmConfig(PreTrainedConfig):
             (when training with `--dataset.depth_output_unit=m`).
         depth_polarity: "near_dark" (paper: near = 0 = black, far or invalid = 1 = white) or "near_bright".
         teacher_dtype: Precision of the stop-gradient teacher pass (it runs in inference mode): "auto" =
-            bfloat16 autocast on CUDA and on CPUs with AMX, float32 elsewhere (bf16 matmuls are slow there);
+            bfloat16 where the device has fast bf16 matmuls (CUDA; CPUs with AMX or AVX512-BF16,
+            common/precision.py), float32 elsewhere (bf16 is emulated and slower there);
             "bfloat16"; or "float32" (the exact teacher, also under a bf16 `dtype`). The loss differs from
             the float32 teacher's by bf16 rounding only (a test pins it); not in the paper, a speed choice.
         replinear_rank: Rank of the training-only low-rank branch on every predictor MLP up/down
@@ -170,8 +172,9 @@ class DepthLewmConfig(PreTrainedConfig):
         optimizer_grad_clip_norm: Gradient clipping norm (1.0).
         scheduler_warmup_fraction: Linear warm-up over this fraction of the run, then cosine to 0 (0.01).
         dtype: Mixed precision used by lerobot-train (it reads `policy.dtype`): "bfloat16" (autocast),
-            "float32", or "auto" = bfloat16 on CUDA and float32 elsewhere (resolved at construction).
-            SIGReg always runs in float32.
+            "float32", or "auto" = bfloat16 where the device has fast bf16 matmuls (CUDA; CPUs with AMX or
+            AVX512-BF16, ~2x faster steps there), float32 elsewhere (an AVX2-only CPU); resolved at
+            construction, so config.json records what the run trained in. SIGReg always runs in float32.
 
     Args (data path under lerobot-train, no effect on the model):
         frame_cache_mb: Decoded-frame cache (train/frame_cache.py): each video file is decoded once, in
@@ -330,7 +333,7 @@ class DepthLewmConfig(PreTrainedConfig):
                 "`encoder_type='dinov2'` needs `dinov2_path` (a local DINOv2 folder or a Hub id). Got dinov2_path=None."
             )
         if self.dtype == "auto":
-            self.dtype = "bfloat16" if str(self.device).startswith("cuda") else "float32"
+            self.dtype = auto_dtype(self.device)  # recorded in config.json: a run says what it trained in
 
     # LeRobot hooks -------------------------------------------------------------------------------------
     # Clips are anchored at their LAST frame: a sample at dataset frame t is the clip t - N*f, ..., t - f, t

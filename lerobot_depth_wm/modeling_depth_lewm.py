@@ -15,6 +15,7 @@ teacher, RepLinear) in shared/seed/.
 from __future__ import annotations
 
 import dataclasses
+import logging
 import os
 from collections import deque
 from pathlib import Path
@@ -33,6 +34,7 @@ from lerobot.utils.device_utils import resolve_safetensors_device
 from lerobot_depth_wm import processor_depth_lewm  # noqa: F401  (registers the processor step saved pipelines name)
 from lerobot_depth_wm.common.distributed import global_share, world_size
 from lerobot_depth_wm.common.errors import BatchError, CheckpointError
+from lerobot_depth_wm.common.precision import compute_dtype, cpu_description
 from lerobot_depth_wm.common.pretrained_files import (
     SAFETENSORS_FIX,
     check_pretrained_files,
@@ -90,6 +92,7 @@ class DepthLewmPolicy(PreTrainedPolicy):
         # and names the step in error messages.
         self.register_buffer("train_step", torch.zeros((), dtype=torch.long))
         self._goal: Tensor | None = None
+        self._trained_in: str | None = None  # the precision of this process's training steps, once known
         self.reset()
 
     # LeRobot hooks -------------------------------------------------------------------------------------
@@ -224,6 +227,10 @@ class DepthLewmPolicy(PreTrainedPolicy):
         logs = dict(zip(terms, values, strict=True))
         logs.update(self._spread_logs(flat.cpu(), batch, frame_valid.cpu()))
         if self.training:
+            if self._trained_in is None:  # the first training step of this process: say what it trains in
+                self._trained_in = compute_dtype(rgb.device, z.dtype)
+                where = cpu_description() if rgb.device.type == "cpu" else str(rgb.device)
+                logging.info(f"depth_lewm trains in {self._trained_in} (policy.dtype={cfg.dtype}) on {where}")
             self.train_step += 1
             curves.record(int(self.train_step), logs)
         return loss, logs

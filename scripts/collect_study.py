@@ -26,7 +26,7 @@ import subprocess
 from pathlib import Path
 
 from lerobot_depth_wm.eval.compare import EVAL_INPUTS, SEED_RECORD, load_config, study_definition
-from lerobot_depth_wm.model.teacher import cpu_has_amx, cpu_identity
+from lerobot_depth_wm.common.precision import cpu_description
 
 MAX_STEP_S = 300.0  # longer than any step: a gap this long is the run being stopped and resumed later
 
@@ -57,7 +57,7 @@ def copy(src: Path, dst: Path) -> None:
 
 
 def this_machine() -> str:
-    return f"{cpu_identity()[0]}{' (AMX)' if cpu_has_amx() else ''}, {os.cpu_count()} cores"
+    return cpu_description()
 
 
 def code_commit() -> str | None:

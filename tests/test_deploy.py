@@ -71,10 +71,10 @@ def test_without_a_cpp_compiler_the_step_warns_and_runs_eagerly(exported, monkey
     assert _max_diff(step(*inputs), reference) <= deploy.TOLERANCE["bf16"]
 
 
-def test_auto_precision_is_bf16_with_amx_and_fp32_without(exported, monkeypatch):
+def test_auto_precision_is_bf16_with_native_bf16_and_fp32_without(exported, monkeypatch):
     merged, inputs, reference = exported
-    for amx, precision, dtype in ((True, "bf16", torch.bfloat16), (False, "fp32", torch.float32)):
-        monkeypatch.setattr(deploy, "cpu_has_amx", lambda amx=amx: amx)
+    for fast, precision, dtype in ((True, "bf16", torch.bfloat16), (False, "fp32", torch.float32)):
+        monkeypatch.setattr(deploy, "has_fast_bf16", lambda device, fast=fast: fast)
         step = deploy.compiled_frame_step(merged, compile=False)  # precision="auto"
         assert step.precision == precision
         assert {p.dtype for p in step.module.parameters()} == {dtype}

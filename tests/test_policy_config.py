@@ -13,6 +13,7 @@ from lerobot.optim import AdamWConfig
 from lerobot_depth_wm import DepthLewmConfig
 from lerobot_depth_wm.configuration_depth_lewm import LewmCosineSchedulerConfig
 from lerobot_depth_wm.common.errors import ConfigError
+from lerobot_depth_wm.common.precision import auto_dtype
 
 REPO = Path(__file__).parent.parent
 
@@ -66,7 +67,7 @@ def test_registered_and_paper_defaults():
     assert cfg.normalization_mapping == {
         "VISUAL": NormalizationMode.IDENTITY, "STATE": NormalizationMode.MEAN_STD, "ACTION": NormalizationMode.MEAN_STD,
     }
-    assert cfg.dtype == "float32"  # "auto" resolves to bf16 on CUDA only
+    assert cfg.dtype == auto_dtype("cpu")  # "auto": bf16 where the CPU has it (tests/test_precision.py)
 
 
 def test_optimizer_and_scheduler_presets_follow_lewm():

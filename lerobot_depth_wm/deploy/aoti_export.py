@@ -46,7 +46,7 @@ from lerobot_depth_wm.deploy.compiled_step import (
     resolve_precision,
 )
 from lerobot_depth_wm.common.errors import BatchError, CheckpointError, ConfigError
-from lerobot_depth_wm.model.teacher import cpu_identity  # the CPU's flags, also what picks AMX bf16
+from lerobot_depth_wm.common.precision import cpu_identity  # the CPU's flags, also what picks bf16
 from lerobot_depth_wm.deploy.steps import SurpriseStep
 from lerobot_depth_wm.deploy.steps import FrameStep
 

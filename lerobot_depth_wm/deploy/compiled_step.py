@@ -1,4 +1,4 @@
-"""The RGB-only frame step at low latency on CPU: compiled by torch.compile with frozen weights, bf16 where AMX is.
+"""The RGB-only frame step at low latency on CPU: compiled by torch.compile with frozen weights, bf16 where the CPU has it.
 
     step = compiled_frame_step(policy)                 # merged policy (DepthLewmPolicy.from_pretrained(export))
     latent, prediction = step(image, past_latents, action_blocks)   # float32 in, float32 out
@@ -16,9 +16,10 @@ its kernel choices while compiling, so compile on a quiet machine.
 
 Precision: "bf16" holds the whole model in bfloat16 and differs from the float32 PyTorch policy by up to ~1e-2
 in the latents (tested <= 2e-2); "fp32" keeps float32 (tested <= 1e-4). "auto" (the default) picks bf16 on CPUs
-with AMX and fp32 elsewhere: without AMX tiles bf16 is the slow one (2-core AMD EPYC, AVX2 only, 224 px, in
-bench_targets.py: compiled fp32 38.8 ms, eager fp32 52.5 ms, eager bf16 251 ms; compiled bf16 78.6 ms in a
-one-off script).
+with native bf16 (AMX or AVX512-BF16, common/precision.py's one rule) and fp32 elsewhere: without them bf16 is
+the slow one (2-core AMD EPYC, AVX2 only, 224 px, in bench_targets.py: compiled fp32 38.8 ms, eager fp32
+52.5 ms, eager bf16 251 ms; compiled bf16 78.6 ms in a one-off script). The compiled bf16 step was timed on AMX
+only; on an AVX512-BF16 CPU, `bench_targets.py` times both precisions.
 Without a working C++ compiler (inductor's CPU backend needs one), if compiling fails, or if the compiled step
 is not within its tolerance of the float32 policy on the example frame (a compiler fault on this CPU), the step
 warns and runs the same module eagerly, which computes the same numbers at eager speed.
@@ -36,10 +37,10 @@ import torch
 from torch import Tensor, nn
 
 from lerobot_depth_wm.common.errors import ConfigError
-from lerobot_depth_wm.model.teacher import cpu_has_amx
+from lerobot_depth_wm.common.precision import has_fast_bf16
 from lerobot_depth_wm.deploy.steps import FrameStep
 
-PRECISIONS = {"bf16": torch.bfloat16, "fp32": torch.float32}  # and "auto": bf16 with AMX, fp32 without
+PRECISIONS = {"bf16": torch.bfloat16, "fp32": torch.float32}  # and "auto": bf16 with native bf16, fp32 without
 TOLERANCE = {"bf16": 2e-2, "fp32": 1e-4}  # max abs difference to the float32 PyTorch policy (tests)
 
 
@@ -114,9 +115,10 @@ def cpp_compiler_problem() -> str | None:
 
 
 def resolve_precision(precision: str) -> str:
-    """"auto" -> "bf16" on a CPU with AMX, "fp32" on one without; "bf16" / "fp32" as given."""
+    """"auto" -> "bf16" on a CPU with native bf16 (AMX, AVX512-BF16; common/precision.py), "fp32" on one
+    without; "bf16" / "fp32" as given."""
     if precision == "auto":
-        return "bf16" if cpu_has_amx() else "fp32"
+        return "bf16" if has_fast_bf16("cpu") else "fp32"
     if precision not in PRECISIONS:
         raise ConfigError(f"precision={precision!r}: pick one of {['auto', *sorted(PRECISIONS)]}.")
     return precision

@@ -153,7 +153,7 @@ def configure_export_parser(parser: argparse.ArgumentParser) -> None:
         "--precision",
         choices=("auto", "bf16", "fp32"),
         default=None,
-        help="precision of the --aoti / --aoti-monitor packages (default auto: bf16 on CPUs with AMX, fp32 elsewhere)",
+        help="precision of the --aoti / --aoti-monitor packages (default auto: bf16 on CPUs with AMX or AVX512-BF16, fp32 elsewhere)",
     )
     parser.add_argument(
         "--no-autotune",

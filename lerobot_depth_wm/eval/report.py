@@ -199,12 +199,14 @@ def vo_sanity_tables(results: dict) -> str:
 
 
 def _sources_tables(results: dict) -> str:
-    lines = ["## Models", "", "| Model | Source | Revision | Commit | Encoder | Params | Depth weight |", "|---|---|---|---|---|---|---|"]
+    lines = ["## Models", "", "| Model | Source | Revision | Commit | Encoder | Params | Depth weight | Trained in |",
+             "|---|---|---|---|---|---|---|---|"]
     for m, info in results["models"].items():
         cfg = info.get("config", {})
-        lines.append(
+        lines.append(  # dtype: the precision lerobot-train ran in (`auto` is resolved and saved at construction)
             f"| {m} | {info['location']} | {info.get('revision') or '–'} | {info.get('commit') or '–'} | "
-            f"{cfg.get('encoder_type', '–')} | {info.get('n_parameters', '–'):,} | {cfg.get('depth_weight', '–')} |"
+            f"{cfg.get('encoder_type', '–')} | {info.get('n_parameters', '–'):,} | {cfg.get('depth_weight', '–')} | "
+            f"{cfg.get('dtype', '–')} |"
         )
     lines += ["", "## Datasets", "", "| Dataset | Source | Revision | Commit | Frames | Episodes | fps | Image |", "|---|---|---|---|---|---|---|---|"]
     for d, info in results["datasets"].items():

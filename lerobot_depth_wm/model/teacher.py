@@ -2,7 +2,7 @@
 
 The teacher latents enter the loss only as detached targets, so their forward pass needs no autograd graph
 and no float32: it runs under `torch.inference_mode` and, where the hardware has fast bfloat16 matmuls
-(CUDA, CPUs with AMX tiles), on a bfloat16 copy of the encoder's weights (cast once per pass, ~11 MB for
+(CUDA; CPUs with AMX or AVX512-BF16), on a bfloat16 copy of the encoder's weights (cast once per pass, ~11 MB for
 ViT-Tiny; cheaper than autocast, which casts at every op and keeps float32 elementwise work). In float32 the
 teacher costs about a third of the student's forward + backward; inference mode + bf16 make it 2-4x cheaper
 (benchmarks/RESULTS.md).
@@ -11,45 +11,24 @@ The result is cast to the student's dtype and leaves inference mode, so the loss
 
 from __future__ import annotations
 
-import platform
-from functools import cache
-from pathlib import Path
-
 import torch
 from torch import Tensor, nn
 from torch.func import functional_call
 
-
-@cache
-def cpu_identity() -> tuple[str, frozenset[str]]:
-    """(CPU model name, its instruction-set flags): Linux's /proc/cpuinfo; elsewhere platform's name, no flags."""
-    try:
-        info = Path("/proc/cpuinfo").read_text()
-    except OSError:
-        return f"{platform.machine()} {platform.processor()}".strip(), frozenset()
-    fields = dict(line.split(":", 1) for line in info.splitlines() if ":" in line)  # the last processor's
-    fields = {k.strip(): v.strip() for k, v in fields.items()}
-    flags = fields.get("flags") or fields.get("Features") or ""  # x86 / arm64
-    return fields.get("model name", platform.machine()), frozenset(flags.split())
-
-
-def cpu_has_amx() -> bool:
-    """Whether this CPU has AMX bf16 tiles (bf16 matmuls several times faster than fp32); Linux only."""
-    return "amx_bf16" in cpu_identity()[1]
+from lerobot_depth_wm.common.precision import has_fast_bf16
 
 
 def teacher_pass_dtype(setting: str, device: torch.device) -> torch.dtype | None:
     """The dtype of the teacher's encoder pass for `teacher_dtype` = setting on `device` (None = float32).
 
-    "auto" picks bfloat16 on CUDA and on AMX CPUs; on other CPUs PyTorch's bf16 matmuls are ~10x slower
-    than fp32 ones (benchmarks/RESULTS.md), so it stays float32 there.
+    "auto" picks bfloat16 where the device has fast bf16 matmuls (CUDA; CPUs with AMX or AVX512-BF16,
+    common/precision.py) and float32 elsewhere, where bf16 is emulated and slower.
     """
     if setting == "float32":
         return None
     if setting == "bfloat16":
         return torch.bfloat16
-    fast_bf16 = device.type == "cuda" or (device.type == "cpu" and cpu_has_amx())
-    return torch.bfloat16 if fast_bf16 else None
+    return torch.bfloat16 if has_fast_bf16(device) else None
 
 
 def encode_teacher(
