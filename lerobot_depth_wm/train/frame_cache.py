@@ -96,6 +96,14 @@ def caching_decoder(decode, frames: DecodedFrames):
     return decode_video_frames
 
 
+def active() -> DecodedFrames | None:
+    """The installed cache, when LeRobot's decoding goes through one with a non-zero budget."""
+    from lerobot.datasets import dataset_reader
+
+    frames = getattr(dataset_reader.decode_video_frames, "depth_lewm_frame_cache", None)
+    return frames if frames is not None and frames.budget_bytes > 0 else None
+
+
 def install(budget_mb: int) -> DecodedFrames | None:
     """Route LeRobot's map-style dataset decoding through a cache of `budget_mb` MiB (0: leave it alone)."""
     from lerobot.datasets import dataset_reader

@@ -27,11 +27,11 @@ import av
 import fsspec
 import torch
 from lerobot.datasets.dataset_metadata import LeRobotDatasetMetadata
-from lerobot.datasets.depth_utils import dequantize_depth
 from lerobot.datasets.streaming_dataset import StreamingLeRobotDataset
 from torch import Tensor
 
 from lerobot_depth_wm.common.errors import ConfigError
+from lerobot_depth_wm.train import clip_reader
 from dataset_conversion.integrity import check_training_data
 
 DEPTH_UNIT_WHEN_STREAMING = "mm"  # LeRobot 0.6.1's factory does not pass depth_output_unit when streaming
@@ -127,15 +127,8 @@ class PyAVStreamingDataset(StreamingLeRobotDataset):
         for key, query_ts in query_timestamps.items():
             video_path = f"{root}/{self.meta.get_video_file_path(ep_idx, key)}"
             if key in self.meta.depth_keys:
-                depth = self._depth_encoder_configs[key]
-                frames = dequantize_depth(
-                    _decode(video_path, query_ts, self.tolerance_s, is_depth=True),
-                    depth_min=depth.depth_min,
-                    depth_max=depth.depth_max,
-                    shift=depth.shift,
-                    use_log=depth.use_log,
-                    output_unit=self._depth_output_unit,
-                )
+                frames = clip_reader.metric_depth(_decode(video_path, query_ts, self.tolerance_s, is_depth=True),
+                                                  self._depth_encoder_configs[key], self._depth_output_unit)
             else:
                 frames = _decode(video_path, query_ts, self.tolerance_s, is_depth=False)  # (n, 3, H, W) uint8
                 frames = frames if self._return_uint8 else frames.float() / 255
@@ -164,7 +157,9 @@ def _preflight(make_dataset):
         check_training_data(cfg)  # the dataset's files against its manifest, before any step (integrity.py)
         _start_run(cfg)
         if not cfg.dataset.streaming:
-            return make_dataset(cfg)
+            dataset = make_dataset(cfg)
+            clip_reader.install(dataset)  # the same samples as LeRobot's reader, ~8x cheaper per sample
+            return dataset
         from lerobot.datasets import factory
 
         meta = LeRobotDatasetMetadata(
