@@ -24,10 +24,13 @@ __all__ = ["DepthLewmConfig", "DepthLewmPolicy", "make_depth_lewm_pre_post_proce
 
 def register() -> None:
     """Register `depth_lewm` (config type, LR schedule, processor step), the `depth_wm_goal` environment,
-    and the checks and PyAV decoding of `--dataset.streaming=true` runs (train/streaming.py) with LeRobot. Idempotent."""
+    and the checks and PyAV decoding of `--dataset.streaming=true` runs (train/streaming.py) with LeRobot;
+    depth_lewm runs of lerobot-train also get their lock, complete checkpoints and resumes
+    (train/checkpoints.py) and one-line data errors (train/data_guard.py). Idempotent."""
     for module in (*_EXPORTS.values(), "envs.config"):
         importlib.import_module(f"{__name__}.{module}")
-    importlib.import_module(f"{__name__}.train.streaming").install()
+    for module in ("streaming", "checkpoints", "data_guard"):
+        importlib.import_module(f"{__name__}.train.{module}").install()
 
 
 def __getattr__(name: str):

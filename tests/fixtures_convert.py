@@ -85,6 +85,17 @@ def write_robolog(root: Path, n_episodes: int = 2, **kwargs) -> Path:
     return root
 
 
+def converted_robolog(folder: Path, n_episodes: int = 2, n: int = 12) -> Path:
+    """A dataset written by `depth-wm convert` (so with its manifest) from a robolog of `n_episodes` x `n` frames
+    (one frame per episode goes to the last action): `folder`/field."""
+    from dataset_conversion.convert import convert
+
+    logs = write_robolog(folder / "log", n_episodes=n_episodes, n=n)
+    root = folder / "field"
+    convert("robolog", logs, "local/field", root, image_size=32, workers=1, progress=False)
+    return root
+
+
 def ned_from_flu(poses_flu: np.ndarray) -> np.ndarray:
     """FLU poses -> NED poses (T_ned = F T_flu F, F = diag(1, -1, -1)), written independently of the package."""
     out = poses_flu.copy()

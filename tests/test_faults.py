@@ -26,7 +26,7 @@ from pathlib import Path
 
 import pytest
 
-from fixtures_convert import write_robolog
+from fixtures_convert import converted_robolog, write_robolog
 from lerobot_depth_wm.cli import main as depth_wm
 
 pytest_plugins = ["hub_fixtures"]
@@ -185,12 +185,7 @@ def logs(tmp_path_factory) -> Path:
 @pytest.fixture(scope="module")
 def dataset(tmp_path_factory) -> Path:
     """A dataset written by `depth-wm convert` (so with its manifest): 2 episodes x 11 frames."""
-    from dataset_conversion.convert import convert
-
-    logs = write_robolog(tmp_path_factory.mktemp("small") / "log", n_episodes=2, n=12)
-    root = tmp_path_factory.mktemp("converted") / "field"
-    convert("robolog", logs, "local/field", root, image_size=32, workers=1, progress=False)
-    return root
+    return converted_robolog(tmp_path_factory.mktemp("small"))
 
 
 @pytest.fixture(scope="module")

@@ -8,7 +8,8 @@ One place answers, for every command that reads or writes a policy folder (expor
   file is a CheckpointError naming it (safetensors' own parse errors name neither file nor fix);
 - `check_output_dir`: an output folder may not be, contain or lie inside its input or any training run, and
   an existing one is replaced only when it holds the marker that export (and pull) write;
-- `load_config`: a folder's policy config, parsed as LeRobot parses it but without leaving a file in /tmp.
+- `load_config`: a folder's policy config, parsed as LeRobot parses it but without leaving a file in /tmp;
+- `resume_command`: how a stopped lerobot-train run continues from its last checkpoint.
 """
 
 from __future__ import annotations
@@ -154,6 +155,12 @@ def check_pretrained_files(folder: Path, *, merged: bool) -> dict:
             "with `depth-wm push`, which merges on the fly)."
         )
     return config
+
+
+def resume_command(output_dir: str | Path) -> str:
+    """The `lerobot-train` command line that continues the run in `output_dir` from `checkpoints/last`."""
+    config = Path(output_dir).absolute() / "checkpoints" / "last" / "pretrained_model" / TRAIN_CONFIG_FILE
+    return f"`lerobot-train --resume=true --config_path={config}`"
 
 
 def _training_run(folder: Path) -> bool:
