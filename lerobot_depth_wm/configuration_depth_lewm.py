@@ -29,6 +29,7 @@ DEPTH_POLARITIES = ("near_dark", "near_bright")
 DTYPES = ("auto", "float32", "bfloat16")
 TEACHER_DTYPES = DTYPES
 SIGREG_SCOPES = ("global", "local")
+OBJECTIVES = ("jepa", "motion")
 
 
 @LRSchedulerConfig.register_subclass("lewm_cosine")
@@ -119,6 +120,11 @@ class DepthLewmConfig(PreTrainedConfig):
             only. `rollout` and CEM planning need future states and therefore refuse `use_state=True`.
 
     Args (losses):
+        objective: "jepa" (LeWM and the paper: next-latent prediction + SIGReg [+ the teacher term]) or
+            "motion", the supervised ceiling of the evaluation (model/motion_head.py): the same encoder +
+            projector trained to regress the action block between consecutive model frames from their two
+            latents; no predictor loss, no SIGReg, no teacher (depth_weight must be 0). Not a world model:
+            only its latents' VO skill is meaningful.
         sigreg_weight: Weight of SIGReg (LeWM: 0.09).
         sigreg_num_projections: M random unit directions, fresh each step (1024).
         sigreg_knots: Quadrature knots on [0, sigreg_t_max] (17).
@@ -208,6 +214,7 @@ class DepthLewmConfig(PreTrainedConfig):
     use_state: bool = False
 
     # Losses
+    objective: str = "jepa"
     sigreg_weight: float = 0.09
     sigreg_num_projections: int = 1024
     sigreg_knots: int = 17
@@ -325,9 +332,15 @@ class DepthLewmConfig(PreTrainedConfig):
             ("dtype", DTYPES),
             ("teacher_dtype", TEACHER_DTYPES),
             ("sigreg_scope", SIGREG_SCOPES),
+            ("objective", OBJECTIVES),
         ):
             if getattr(self, name) not in allowed:
                 raise ConfigError(f"`{name}` must be one of {allowed}. Got {name}={getattr(self, name)!r}.")
+        if self.objective == "motion" and self.depth_weight > 0:
+            raise ConfigError(
+                f"objective='motion' (the supervised ceiling) trains no teacher term; pass --policy.depth_weight=0. "
+                f"Got depth_weight={self.depth_weight}."
+            )
         if self.encoder_type == "dinov2" and not self.dinov2_path:
             raise ConfigError(
                 "`encoder_type='dinov2'` needs `dinov2_path` (a local DINOv2 folder or a Hub id). Got dinov2_path=None."

@@ -4,7 +4,8 @@ Training (`forward`): encode all T = N + 1 frames of each clip in one batched ca
 from frames 0..N-1 and their action blocks (teacher-forced, causal), and minimise
     L = MSE(pred, z[:, 1:]) + sigreg_weight * SIGReg(z) + depth_weight * (1 - cos(z, sg[f(teacher)])),
 with the teacher view the depth map (the paper) or, as a non-geometric control, the frame's grayscale
-(`aux_teacher`, model/teacher_view.py).
+(`aux_teacher`, model/teacher_view.py). With `objective: motion` (the evaluation's supervised ceiling) the
+loss is instead MSE(MotionHead(z_i, z_{i+1}), action block i): the encoder learns ego-motion directly.
 Inference (RGB only): encode / predict / rollout / surprise / action_blocks (docs/architecture.md), and
 `select_action`, which plans toward a goal image with CEM in latent space (receding horizon).
 
@@ -188,14 +189,19 @@ class DepthLewmPolicy(PreTrainedPolicy):
 
         # Padded frames are encoded (one batched call) but enter no loss and no BatchNorm statistics.
         z = self.model.encode(rgb, mask=frame_valid)  # (B, T, D)
-        pred = self.model.predict(z[:, :N], blocks, states, mask=pred_valid)  # (B, N, D)
-        pred_loss = prediction_loss(pred, z[:, 1:], pred_valid)
-        # sigreg_scope="global": SIGReg of the batch of all ranks in training; held-out evaluation (which
-        # LeRobot runs on every rank with possibly unequal batch counts) stays per-rank so it can never wait on
-        # a collective.
-        sigreg_loss = self.sigreg(z, frame_valid, step=step, sync=None if self.training else False)
-        terms = {"pred_loss": pred_loss, "sigreg_loss": sigreg_loss}
-        counts = {"pred_loss": pred_valid.sum()}  # real items behind each masked mean
+        if cfg.objective == "motion":  # the supervised ceiling: the block between frames i and i+1 from both
+            pair_valid = frame_valid[:, :N] & frame_valid[:, 1:] & block_valid  # (B, N)
+            motion = self.model.motion_head(z[:, :N], z[:, 1:])  # (B, N, f*A)
+            terms = {"motion_loss": prediction_loss(motion, blocks, pair_valid)}
+            counts = {"motion_loss": pair_valid.sum()}
+        else:
+            pred = self.model.predict(z[:, :N], blocks, states, mask=pred_valid)  # (B, N, D)
+            # sigreg_scope="global": SIGReg of the batch of all ranks in training; held-out evaluation (which
+            # LeRobot runs on every rank with possibly unequal batch counts) stays per-rank so it can never
+            # wait on a collective.
+            terms = {"pred_loss": prediction_loss(pred, z[:, 1:], pred_valid),
+                     "sigreg_loss": self.sigreg(z, frame_valid, step=step, sync=None if self.training else False)}
+            counts = {"pred_loss": pred_valid.sum()}  # real items behind each masked mean
 
         if cfg.depth_weight > 0:
             teacher, teacher_valid = self._teacher_view(batch, rgb, frame_valid)  # (B, T, 3, H, W), (B, T)
@@ -212,7 +218,10 @@ class DepthLewmPolicy(PreTrainedPolicy):
             share = global_share(torch.stack(list(counts.values())))  # (k,)
             for i, name in enumerate(counts):
                 terms[name] = terms[name] * share[i]
-        loss = terms["pred_loss"] + cfg.sigreg_weight * terms["sigreg_loss"]
+        if cfg.objective == "motion":
+            loss = terms["motion_loss"]
+        else:
+            loss = terms["pred_loss"] + cfg.sigreg_weight * terms["sigreg_loss"]
         if cfg.depth_weight > 0:
             loss = loss + cfg.depth_weight * terms[f"{cfg.aux_teacher}_loss"]
 

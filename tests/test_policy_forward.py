@@ -8,6 +8,17 @@ from lerobot_depth_wm.common.errors import BatchError
 RGB, DEPTH = "observation.images.rgb", "observation.images.depth"
 
 
+def train_steps(policy, batch: dict, n: int) -> float:
+    """The loss after `n` AdamW steps (lr 1e-3) on `batch`."""
+    opt = torch.optim.AdamW(policy.get_optim_params(), lr=1e-3)
+    for _ in range(n):
+        opt.zero_grad()
+        loss, _ = policy.forward(batch)
+        loss.backward()
+        opt.step()
+    return loss.item()
+
+
 def test_forward_logs_every_term_and_trains(tiny_rgbd, policy_kit):
     kit = policy_kit(tiny_rgbd)
     policy = kit.policy.train()
@@ -21,14 +32,7 @@ def test_forward_logs_every_term_and_trains(tiny_rgbd, policy_kit):
     expected = logs["pred_loss"] + cfg.sigreg_weight * logs["sigreg_loss"] + cfg.depth_weight * logs["depth_loss"]
     assert loss.item() == pytest.approx(expected, rel=1e-5)
     assert int(policy.train_step) == 1
-    opt = torch.optim.AdamW(policy.get_optim_params(), lr=1e-3)
-    first = loss.item()
-    for _ in range(8):
-        opt.zero_grad()
-        loss, _ = policy.forward(batch)
-        loss.backward()
-        opt.step()
-    assert loss.item() < first
+    assert train_steps(policy, batch, 8) < loss.item()
 
 
 def test_depth_branch_gets_no_gradient_and_rgb_branch_does(tiny_rgbd, policy_kit):
@@ -277,3 +281,33 @@ def test_bf16_teacher_gives_the_float32_teachers_loss_within_bf16_rounding(tiny_
     assert fast["depth_loss"] == pytest.approx(exact["depth_loss"], rel=2e-2)
     loss.backward()  # the teacher latents leave inference mode: the loss can be differentiated
     assert all(p.grad is not None for p in policy.model.encoder.parameters())
+
+
+def test_the_motion_objective_regresses_the_action_block_between_frames(tiny_rgb, policy_kit):
+    """The supervised ceiling: MSE of MotionHead(z_i, z_i+1) against block i, over real pairs only."""
+    from lerobot_depth_wm.common.errors import ConfigError
+    from lerobot_depth_wm.configuration_depth_lewm import DepthLewmConfig
+
+    kit = policy_kit(tiny_rgb, objective="motion", replinear_rank=0)
+    policy = kit.policy.train()
+    batch = kit.batch([0, 5, 9, 20])  # clip 0 starts an episode: its first frames are padding
+    loss, logs = policy.forward(batch)
+    assert {"motion_loss", "effective_rank"} <= set(logs) and not {"pred_loss", "sigreg_loss"} & set(logs)
+    with torch.no_grad():  # the loss by hand: real pairs of consecutive frames against their action block
+        z = policy.model.encode(batch[RGB])
+        blocks = policy.model.action_blocks(batch["action"])
+        frame = ~batch[f"{RGB}_is_pad"]
+        action = ~batch["action_is_pad"].view(4, 3, -1).any(-1)
+        valid = frame[:, :3] & frame[:, 1:] & action
+        err = (policy.model.motion_head(z[:, :3], z[:, 1:]) - blocks).pow(2).mean(-1)
+    assert not valid[0].all() and valid[1:].all()
+    # the forward's batch statistics (train mode) differ from a second encode only by BatchNorm's running update
+    assert loss.item() == pytest.approx(err[valid].mean().item(), rel=0.05)
+    loss.backward()
+    assert policy.model.encoder.patch_embed.weight.grad.abs().sum() > 0  # the encoder learns ego-motion
+    assert all(p.grad is None for p in policy.model.predictor.parameters())  # no world-model loss at all
+    assert train_steps(policy, batch, 10) < loss.item()
+    with pytest.raises(ConfigError, match="objective='motion'.*depth_weight=0"):
+        DepthLewmConfig(device="cpu", objective="motion")  # the paper's depth_weight 0.1
+    with pytest.raises(ConfigError, match="`objective` must be one of"):
+        DepthLewmConfig(device="cpu", objective="contrastive")

@@ -266,7 +266,7 @@ class EvalModel:
     def describe(self) -> dict:
         cfg = self.policy.config
         fields = ("encoder_type", "dinov2_path", "history_size", "frameskip", "image_size", "embed_dim", "depth_weight",
-                  "aux_teacher", "replinear_rank", "dtype")  # dtype: what lerobot-train trained in
+                  "aux_teacher", "replinear_rank", "objective", "dtype")  # dtype: what lerobot-train trained in
         return {
             **self.source.describe(),
             "path": str(self.path),

@@ -14,6 +14,7 @@ from torch import Tensor, nn
 from lerobot_depth_wm.common.errors import BatchError
 from lerobot_depth_wm.model.action_encoder import ActionEncoder
 from lerobot_depth_wm.model.encoder import Dinov2Encoder, ViTEncoder
+from lerobot_depth_wm.model.motion_head import MotionHead
 from lerobot_depth_wm.model.predictor import Predictor
 from lerobot_depth_wm.model.projector import Projector
 
@@ -87,6 +88,11 @@ class LeWorldModel(nn.Module):
             projector_hidden_dim=config.projector_hidden_dim,
             rank=config.replinear_rank,
             scale=config.replinear_scale,
+        )
+        # objective "motion" (the supervised ceiling): a head regressing the action block between two frames
+        self.motion_head = (
+            MotionHead(D, config.action_mlp_dim, config.frameskip * config.action_dim)
+            if config.objective == "motion" else None
         )
         for projector in (self.projector, self.predictor.projector):  # BatchNorm follows SIGReg's batch
             projector.global_stats = config.sigreg_scope == "global"
