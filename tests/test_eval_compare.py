@@ -129,6 +129,38 @@ def test_only_seeds_trains_just_the_named_seeds(tmp_path, capsys):
     assert "--only-seeds 5: " in printed.out + printed.err and "plans seeds [0, 1, 2]; name some" in printed.out + printed.err
 
 
+def test_the_scaling_configs_are_the_study_at_other_budgets():
+    study = compare.load_config(REPO_ROOT / "configs" / "compare" / "study_cpu.yaml")
+    for name, steps, seeds in (("scaling_300_bf16", None, [0]), ("scaling_900", "900", [0, 1, 2]),
+                               ("scaling_2700", "2700", [0])):
+        config = compare.load_config(REPO_ROOT / "configs" / "compare" / f"{name}.yaml")
+        for section in ("datasets", "evaluate", "curves", "plan", "paper_table"):  # taken whole from the study
+            assert config[section] == study[section], (name, section)
+        assert config["seeds"] == seeds and config["output_dir"] != study["output_dir"]
+        assert config["train"]["config_path"] == study["train"]["config_path"]
+        assert {v: config["variants"][v] for v in ("vanilla", "depth_reg")} == {
+            v: study["variants"][v] for v in ("vanilla", "depth_reg")}
+        cmd = compare.lerobot_train_command(config, "depth_reg", REPO_ROOT / "outputs" / "x", seed=0)
+        assert (f"--steps={steps}" in cmd) if steps else not any(a.startswith("--steps=") for a in cmd)
+
+
+def test_extends_takes_the_base_sections_and_replaces_them_whole(tmp_path):
+    base = _tiny_config(tmp_path, tmp_path / "f", tmp_path / "o")
+    (tmp_path / "base.yaml").write_text(yaml.safe_dump(base))
+    (tmp_path / "longer.yaml").write_text(yaml.safe_dump(
+        {"extends": "base.yaml", "output_dir": str(tmp_path / "o2"), "train": dict(base["train"], args=["--steps=9"])}))
+    config = compare.load_config(tmp_path / "longer.yaml")
+    assert config["datasets"] == base["datasets"] and config["variants"] == base["variants"]
+    assert config["output_dir"] == str(tmp_path / "o2") and config["train"]["args"] == ["--steps=9"]
+    assert "extends" not in config
+    (tmp_path / "missing.yaml").write_text("extends: nowhere.yaml\n")
+    with pytest.raises(ConfigError, match="extends .*nowhere.yaml: no such file"):
+        compare.load_config(tmp_path / "missing.yaml")
+    (tmp_path / "chain.yaml").write_text("extends: longer.yaml\n")
+    with pytest.raises(ConfigError, match="extends longer.yaml, which extends another config"):
+        compare.load_config(tmp_path / "chain.yaml")
+
+
 def test_compare_config_errors_name_the_field(tmp_path):
     good = _tiny_config(tmp_path, tmp_path / "f", tmp_path / "o")
     bad = dict(good, train=dict(good["train"], dataset="nope"))

@@ -31,6 +31,7 @@ Config (YAML; relative paths are relative to the working directory):
       depth_reg: {args: []}
     evaluate: {datasets: [field_val, offroad], options: {metrics: [...], rollout: {horizons: [10, 20]}}}
     seeds: [0, 1, 2]                # optional: train + evaluate every variant once per seed, then aggregate
+    extends: study_cpu.yaml         # optional: that config's sections, this file's replacing them whole
     paper_table:                    # optional: which datasets play the paper's Table 1 domains (eval/paper.py)
       in_domain: [field_val]        # the paper's Aigen-val rows
       out_of_domain: [offroad]      # the paper's TartanGround rows, repeated per dataset
@@ -67,14 +68,29 @@ class CompareError(DepthWMError):
 
 
 # ------------------------------------------------------------------------------------------------ config
-def load_config(path: str | Path) -> dict:
-    path = Path(path)
+def _read_yaml(path: Path, what: str) -> dict:
     if not path.is_file():
-        raise ConfigError(f"--config {path}: no such file. See configs/compare/*.yaml for examples.")
+        raise ConfigError(f"{what} {path}: no such file. See configs/compare/*.yaml for examples.")
     try:
         config = yaml.safe_load(path.read_text())
     except yaml.YAMLError as err:
         raise ConfigError(f"{path}: not valid YAML: {err}") from err
+    if not isinstance(config, dict):
+        raise ConfigError(f"{path}: expected a mapping at the top level.")
+    return config
+
+
+def load_config(path: str | Path) -> dict:
+    """A compare config; with `extends: OTHER.yaml` (relative to this file), OTHER's top-level sections with
+    this file's replacing them whole (a study at another budget keeps its base's datasets and evaluation)."""
+    path = Path(path)
+    config = _read_yaml(path, "--config")
+    base = config.pop("extends", None)
+    if base is not None:
+        parent = _read_yaml(path.parent / str(base), f"{path}: extends")
+        if "extends" in parent:
+            raise ConfigError(f"{path}: extends {base}, which extends another config; extend the base itself.")
+        config = {**parent, **config}
     return validate_config(config, str(path))
 
 

@@ -1,0 +1,170 @@
+"""The compute-scaling study's table: one row per trained model and budget, and its plot against training steps.
+
+    python scripts/collect_scaling.py --budget 300=docs/results/study_cpu --budget 900=docs/results/scaling/steps900 \
+        --budget 2700=docs/results/scaling/steps2700 --out docs/results/scaling
+
+Each --budget STEPS[:DTYPE]=FOLDER is a study folder written by scripts/collect_study.py (seed<k>/results.json,
+seed<k>/plan/results.json, runs/seed<k>/<variant>.jsonl, runs/machines.json) whose runs trained STEPS steps
+(checked against their curves); DTYPE names what they trained in where their results.json does not record it
+(evaluations before it did). Several folders may share a budget (e.g. 300 steps in float32 and in bf16).
+Writes OUT/results.json:
+
+    {"runs": [{"variant", "steps", "seed", "dtype", "train_minutes", "cpu", "source",
+               "field_val": {"rank", "share", "vo_skill", "vo_skill_ci", "teleport_auroc", "reversal_auroc",
+                             "rollout_goal_h10", "rollout_goal_h20"}, "field_dusk": {...}, "offroad": {...},
+               "closed_loop_success"}],
+     "references": {"<source>": {"raw pixels" | "oracle" | "untrained (...)": {dataset: vo_skill},
+                                 "forward_controller_success", ...}}}
+
+and OUT/scaling.png: each metric on field_val against training steps (log axis), one line per variant (the mean
+over seeds, every seed as a dot), the raw-pixel and untrained VO rows and the forward controller drawn in.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections import defaultdict
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from collect_study import training_minutes  # noqa: E402  (the study's own minutes rule)
+
+DATASETS = ("field_val", "field_dusk", "offroad")
+VARIANTS = ("vanilla", "depth_reg", "supervised")
+PLOTTED = (("vo_skill", "VO held-out skill (gap 5)"), ("rank", "latent effective rank"),
+           ("reversal_auroc", "reversal AUROC"), ("closed_loop_success", "closed-loop success"))
+
+
+def _value(entry: dict | None, *path):
+    for key in path:
+        if not isinstance(entry, dict) or key not in entry:
+            return None
+        entry = entry[key]
+    return entry.get("value") if isinstance(entry, dict) and "value" in entry else entry
+
+
+def dataset_row(metrics: dict, variant: str, dataset: str) -> dict:
+    """The scaling study's numbers of one model on one dataset, from an evaluation's results.json metrics."""
+    vo = metrics.get("vo", {}).get(variant, {}).get(dataset, {})
+    surprise = metrics.get("surprise", {}).get(variant, {}).get(dataset, {})
+    spread = metrics.get("latent_spread", {}).get(variant, {}).get(dataset, {})
+    rollout = metrics.get("rollout", {}).get(variant, {}).get(dataset, {})
+    skill = vo.get("heldout_skill") or {}
+    return {
+        "rank": spread.get("effective_rank"),
+        "share": spread.get("between_episode_share"),
+        "vo_skill": skill.get("value"),
+        "vo_skill_ci": [skill.get("ci_low"), skill.get("ci_high")] if skill else None,
+        "teleport_auroc": _value(surprise, "per_type", "teleport", "auroc"),
+        "reversal_auroc": _value(surprise, "per_type", "reversal", "auroc"),
+        "rollout_goal_h10": _value(rollout, "h10", "goal"),
+        "rollout_goal_h20": _value(rollout, "h20", "goal"),
+    }
+
+
+def collect_folder(steps: int, folder: Path, dtype: str | None = None) -> tuple[list[dict], dict]:
+    """(runs, references) of one study folder whose models trained `steps` steps (in `dtype` if not recorded)."""
+    machines = json.loads((folder / "runs" / "machines.json").read_text()) if (folder / "runs" / "machines.json").is_file() else {}
+    runs, references = [], {}
+    for seed_dir in sorted(folder.glob("seed*")):
+        results_file = seed_dir / "results.json"
+        if not results_file.is_file():
+            continue
+        seed = int(seed_dir.name.removeprefix("seed"))
+        results = json.loads(results_file.read_text())
+        plan_file = seed_dir / "plan" / "results.json"
+        plan = json.loads(plan_file.read_text())["controllers"] if plan_file.is_file() else {}
+        metrics = results["metrics"]
+        for variant in VARIANTS:
+            if variant not in results["models"]:
+                continue
+            curves = folder / "runs" / seed_dir.name / f"{variant}.jsonl"
+            minutes, trained, _ = training_minutes(curves) if curves.is_file() else (None, None, None)
+            if trained is not None and trained != steps:
+                raise SystemExit(f"{curves}: {trained} steps trained, but --budget says {steps}.")
+            runs.append({
+                "variant": variant, "steps": steps, "seed": seed,
+                "dtype": results["models"][variant].get("config", {}).get("dtype") or dtype,
+                "train_minutes": round(minutes, 1) if minutes is not None else None,
+                "cpu": machines.get(f"{seed_dir.name}/{variant}"),
+                "source": str(seed_dir),
+                **{d: dataset_row(metrics, variant, d) for d in DATASETS},
+                "closed_loop_success": _value(plan.get(variant), "success"),
+            })
+        sanity = metrics.get("vo_sanity", {})
+        references[str(seed_dir)] = {
+            **{row: {d: _value(sanity[row].get(d), "heldout_skill") for d in DATASETS}
+               for row in sanity if row in ("oracle", "raw pixels") or row.startswith("untrained")},
+            **{f"{c}_controller_success": _value(plan.get(c), "success") for c in ("forward", "random", "zero", "oracle")},
+        }
+    return runs, references
+
+
+def plot(runs: list[dict], references: dict, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, len(PLOTTED), figsize=(4.2 * len(PLOTTED), 3.6))
+    colours = {"vanilla": "tab:blue", "depth_reg": "tab:orange", "supervised": "tab:green"}
+    for ax, (key, title) in zip(axes, PLOTTED):
+        for variant in VARIANTS:
+            points = defaultdict(list)
+            for run in runs:
+                value = run[key] if key == "closed_loop_success" else run["field_val"][key]
+                if run["variant"] == variant and value is not None:
+                    points[run["steps"]].append(value)
+            if not points:
+                continue
+            steps = sorted(points)
+            ax.plot(steps, [sum(points[s]) / len(points[s]) for s in steps], "-o", color=colours[variant], label=variant)
+            for s in steps:
+                ax.scatter([s] * len(points[s]), points[s], color=colours[variant], s=10, alpha=0.5)
+        if key == "vo_skill":
+            for row, style in (("raw pixels", ":"), ("untrained", "--")):
+                values = [v.get("field_val") for ref in references.values() for name, v in ref.items()
+                          if isinstance(v, dict) and name.startswith(row) and v.get("field_val") is not None]
+                if values:
+                    ax.axhline(sum(values) / len(values), color="grey", linestyle=style, label=row)
+        if key == "closed_loop_success":
+            values = [ref["forward_controller_success"] for ref in references.values()
+                      if ref.get("forward_controller_success") is not None]
+            if values:
+                ax.axhline(sum(values) / len(values), color="grey", linestyle=":", label="forward controller")
+        ax.set_xscale("log")
+        ax.set_xlabel("training steps (batch 128)")
+        ax.set_title(f"{title}, field_val" if key != "closed_loop_success" else title, fontsize=9)
+        ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--budget", action="append", required=True, metavar="STEPS[:DTYPE]=FOLDER",
+                        help="a collected study folder whose models trained STEPS steps, in DTYPE where its results "
+                             "do not say (repeat)")
+    parser.add_argument("--out", type=Path, required=True, help="folder for results.json and scaling.png")
+    args = parser.parse_args()
+    runs, references = [], {}
+    for spec in args.budget:
+        budget, _, folder = spec.partition("=")
+        steps, _, dtype = budget.partition(":")
+        if not steps.isdigit() or not Path(folder).is_dir():
+            parser.error(f"--budget {spec!r}: expected STEPS[:DTYPE]=FOLDER with an existing folder")
+        got, refs = collect_folder(int(steps), Path(folder), dtype or None)
+        runs += got
+        references.update(refs)
+    runs.sort(key=lambda r: (r["steps"], r["variant"], r["seed"], str(r["dtype"])))
+    args.out.mkdir(parents=True, exist_ok=True)
+    (args.out / "results.json").write_text(json.dumps({"runs": runs, "references": references}, indent=1) + "\n")
+    plot(runs, references, args.out / "scaling.png")
+    print(f"{len(runs)} runs -> {args.out / 'results.json'}, {args.out / 'scaling.png'}")
+
+
+if __name__ == "__main__":
+    main()
