@@ -155,10 +155,12 @@ def _small_frames(ds) -> np.ndarray:
     return np.concatenate(out)
 
 
-def _vo_raw_pixels(data: dict, options: EvalOptions, skipped: list[str]) -> dict:
-    """The raw-pixel row: PCA of frames, fit on the probe-training episodes only; pairs and differences."""
+def _vo_raw_pixels(data: dict, options: EvalOptions, skipped: list[str], frames: dict | None = None) -> dict:
+    """The raw-pixel row: PCA of frames, fit on the probe-training episodes only; pairs and differences.
+
+    `frames`: each dataset's `_small_frames`, when the caller already decoded them (else decoded here)."""
     have = {d: ds for d, ds in data.items() if ds.delta_pose is not None}
-    frames = {d: _small_frames(ds) for d, ds in have.items()}
+    frames = frames if frames is not None else {d: _small_frames(ds) for d, ds in have.items()}
 
     def pca_on(d):
         tr, _ = vo_probe.split_episodes(have[d].episode_index, options.probe_test_fraction, options.seed)
