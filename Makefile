@@ -7,7 +7,7 @@ setup:
 demo: setup          ## the whole system on built-in data -> outputs/demo/report.md (8-18 min on 2 CPU cores)
 	.venv/bin/depth-wm demo
 
-demo-quick: setup    ## 2-minute smoke run of the demo
+demo-quick: setup    ## 4-minute smoke run of the demo (learns nothing)
 	.venv/bin/depth-wm demo --quick
 
 test: setup          ## the full test suite (what CI runs)

@@ -3,13 +3,14 @@
 Render `field` (the in-domain stand-in for the Aigen field robot, written as robolog logs), `field_dusk`
 (an appearance shift of field, same geometry) and `offroad` (a geometry shift, the out-of-domain stand-in for
 TartanGround, written in the TartanGround layout), convert them with the real converters (field split into
-train + validation episodes), train vanilla and depth-regularized LeWM with `lerobot-train` (CPU
-configuration), export both merged, evaluate them in-domain and under both shifts, run them in closed loop
+train + validation episodes), train vanilla and depth-regularized LeWM with `lerobot-train` (the CPU
+recipe that learns, configs/depth_lewm_cpu_study.json: the CPU study's seed 0), export both merged, evaluate them in-domain and under both shifts, run them in closed loop
 (`plan:`), and write `outputs/demo/report.md`: the Table-1-style comparison, the plots, and the wall time of
 every stage.
 
 Everything it runs is `depth-wm compare` on configs/compare/demo.yaml (`--quick` applies that file's
-`quick:` overrides for a ~2-minute smoke run). Finished stages are reused when the demo is re-run; `--fresh`
+`quick:` overrides for a ~4-minute smoke run). Each stage shows a progress bar with its ETA. Finished stages
+are reused when the demo is re-run and an interrupted training resumes from its last checkpoint; `--fresh`
 starts over.
 """
 
@@ -117,7 +118,7 @@ def run_demo_pipeline(config: dict, quick: bool = False, log=print) -> Path:
 def configure_demo_parser(parser: argparse.ArgumentParser) -> None:
     parser.description = __doc__.split("\n\n")[1].replace("\n", " ")
     parser.add_argument("--quick", action="store_true",
-                        help="a ~2-minute smoke run: fewer, shorter episodes and training steps (the config's `quick:` block).")
+                        help="a ~4-minute smoke run: fewer, shorter episodes and training steps (the config's `quick:` block).")
     parser.add_argument("--output-dir", type=Path, default=None,
                         help="where everything is written (default: the config's output_dir, outputs/demo).")
     parser.add_argument("--config", type=Path, default=DEFAULT_CONFIG,

@@ -27,7 +27,24 @@ def test_shipped_demo_config_is_a_valid_compare_config_in_both_modes():
         assert Path(spec["root"]).is_relative_to("outputs/demo-quick"), name
     assert quick["datasets"]["field"]["convert"]["synthetic"]["n_frames"] < full["datasets"]["field"]["convert"]["synthetic"]["n_frames"]
     # Keys the quick block does not mention survive the merge.
-    assert quick["datasets"]["field"]["convert"]["val_episodes"] == full["datasets"]["field"]["convert"]["val_episodes"]
+    assert quick["datasets"]["field"]["convert"]["image_size"] == full["datasets"]["field"]["convert"]["image_size"]
+    assert quick["train"]["config_path"] == full["train"]["config_path"]
+
+
+def test_the_full_demo_is_the_study_recipe_that_learns():
+    """The demo's models are the CPU study's seed 0 of vanilla and depth_reg: same data, recipe, seed and evaluation
+    (the study's VO skill at that recipe is above raw pixels; shorter schedules are not)."""
+    from lerobot_depth_wm.eval.compare import load_config
+
+    demo = demo_config(DEFAULT_CONFIG, quick=False, output_dir=None)
+    study = load_config(DEFAULT_CONFIG.parent / "study_cpu.yaml")
+    assert demo["train"]["config_path"] == study["train"]["config_path"] == "configs/depth_lewm_cpu_study.json"
+    assert "--seed=0" in demo["train"]["args"] and 0 in study["seeds"]
+    for name in ("field", "field_dusk", "offroad"):
+        assert demo["datasets"][name]["convert"] == study["datasets"][name]["convert"], name
+    assert demo["evaluate"] == study["evaluate"]
+    for variant in ("vanilla", "depth_reg"):
+        assert demo["variants"][variant] == study["variants"][variant]
 
 
 def test_output_dir_moves_every_dataset_below_it(tmp_path):
@@ -63,7 +80,7 @@ def test_demo_end_to_end_writes_the_report_with_every_metric_and_plot(tmp_path, 
                                        "synthetic": {"n_episodes": 2, "n_frames": 24, "image_size": 32}}},
         },
         "train": {"args": ["--steps=4", "--save_freq=4", "--batch_size=4", "--log_freq=2",
-                           "--policy.image_size=32", "--policy.patch_size=8"]},
+                           "--policy.image_size=32", "--policy.patch_size=8", "--policy.frameskip=1"]},
         "evaluate": {"options": {"rollout": {"horizons": [2, 4]}, "surprise": {"teleport_min_gap": 5, "max_clips": 50}}},
     })
     config_path = tmp_path / "demo.yaml"
