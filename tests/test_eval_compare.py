@@ -129,6 +129,20 @@ def test_only_seeds_trains_just_the_named_seeds(tmp_path, capsys):
     assert "--only-seeds 5: " in printed.out + printed.err and "plans seeds [0, 1, 2]; name some" in printed.out + printed.err
 
 
+def test_only_variants_trains_just_the_named_variants(tmp_path, capsys):
+    from lerobot_depth_wm.cli import main
+
+    config = _tiny_config(tmp_path, tmp_path / "f", tmp_path / "o")
+    assert {"vanilla", "depth_reg"} <= set(config["variants"])
+    (tmp_path / "c.yaml").write_text(yaml.safe_dump(config))
+    assert main(["compare", "--config", str(tmp_path / "c.yaml"), "--dry-run", "--only-variants", "vanilla"]) == 0
+    out = capsys.readouterr().out
+    assert "training vanilla" in out and "training depth_reg" not in out
+    assert main(["compare", "--config", str(tmp_path / "c.yaml"), "--dry-run", "--only-variants", "vanila"]) != 0
+    printed = capsys.readouterr()
+    assert "--only-variants vanila: " in printed.out + printed.err and "name some of those" in printed.out + printed.err
+
+
 def test_the_scaling_configs_are_the_study_at_other_budgets():
     study = compare.load_config(REPO_ROOT / "configs" / "compare" / "study_cpu.yaml")
     for name, steps, seeds in (("scaling_300_bf16", None, [0]), ("scaling_900", "900", [0, 1, 2]),

@@ -8,7 +8,7 @@
 # interruption (a checkpoint every 150 steps). Sizing: ~3x the study's 300-step minutes (2-core AMD EPYC AVX2,
 # float32: ~70 min vanilla, ~95 depth_reg; about half that on a native-bf16 CPU, where `dtype: auto` trains
 # in bf16).
-#   depth-wm compare --config configs/compare/scaling_900.yaml [--only-seeds 0]
+#   depth-wm compare --config configs/compare/scaling_900.yaml [--only-seeds 0] [--only-variants vanilla]
 extends: study_cpu.yaml                     # datasets (shared: outputs/study_cpu/data), evaluate, curves, plan
 output_dir: outputs/scaling/steps900
 seeds: [0, 1, 2]

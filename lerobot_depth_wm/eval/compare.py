@@ -334,6 +334,7 @@ def run_comparison(
     dry_run: bool = False,
     log=print,
     timings: dict[str, float] | None = None,
+    only_variants: list[str] | None = None,
 ) -> dict | None:
     """Convert, train, export and evaluate every variant (per seed) of a compare config.
 
@@ -343,11 +344,15 @@ def run_comparison(
         dry_run: print the lerobot-train commands and stop (nothing is written).
         timings: when given, filled with the wall time of each stage in seconds, in order; a stage whose
             output an earlier run left is labelled "(reused from an earlier run)".
+        only_variants: train and evaluate these variants alone (each seed's eval/ covers them; no across-seed
+            report, whose paired differences need every variant).
     Returns:
         without `seeds:`, the evaluation results (eval/results.json); with `seeds:`, the across-seed
         aggregate (results.json at the output root, `eval.seeds.aggregate`).
     """
     config = load_config(config) if isinstance(config, (str, Path)) else validate_config(config)
+    if only_variants is not None:
+        config = dict(config, variants={v: s for v, s in config["variants"].items() if v in only_variants})
     out = Path(config["output_dir"]).absolute()
     timings = {} if timings is None else timings
 
@@ -396,6 +401,10 @@ def run_comparison(
             per_seed[seed] = results
     if dry_run or not per_seed:
         return results
+    if only_variants is not None:  # no paired differences without every variant
+        log(f"[compare] trained and evaluated {list(config['variants'])} only: each seed's report is in "
+            f"{out / 'eval'}; the across-seed report waits for a run with every variant")
+        return per_seed
     agg = stage("aggregate seeds", False, lambda: aggregate_seeds(config, per_seed, log))
     if config.get("curves"):
         plot_all_curves(config, out / "curves.png", [s for s, _ in seed_runs(config)])
@@ -655,6 +664,11 @@ def configure_compare_parser(parser: argparse.ArgumentParser) -> None:
                              "docs/results/study_cpu); a seed not finished under the output_dir is read from "
                              "DIR/seed<k>/ if it was run with the same study definition (DIR/seed<k>/"
                              f"{SEED_RECORD}), so seeds trained on other machines or in other sessions are pooled.")
+    parser.add_argument("--only-variants", nargs="+", metavar="NAME",
+                        help="train and evaluate only these of the config's variants (e.g. the baseline of a long "
+                             "budget first, so that its evaluation lands before the other trainings); each seed's "
+                             "eval/ then covers them alone, the across-seed report at the root is not written, and "
+                             "a later run with every variant reuses their trainings.")
 
 
 def run_compare(args: argparse.Namespace) -> int:
@@ -668,11 +682,18 @@ def run_compare(args: argparse.Namespace) -> int:
         if args.report_only:
             raise CompareError("--only-seeds picks seeds to train; --report-only reports every planned seed that finished.")
         config = dict(config, seeds=[s for s in config["seeds"] if s in args.only_seeds])
+    if args.only_variants is not None:
+        unknown = [v for v in args.only_variants if v not in config["variants"]]
+        if unknown:
+            raise CompareError(f"--only-variants {' '.join(unknown)}: {args.config} plans variants "
+                               f"{sorted(config['variants'])}; name some of those.")
+        if args.report_only:
+            raise CompareError("--only-variants picks variants to train; --report-only reports every variant.")
     if args.seeds_from is not None and not args.report_only:
         raise CompareError("--seeds-from only pools finished seeds into a report: use it with --report-only.")
     if args.report_only:  # a reader: it writes only the root report files, atomically, and takes no lock
         report_finished_seeds(config, seeds_from=args.seeds_from)
         return 0
     with contextlib.nullcontext() if args.dry_run else output_lock(config["output_dir"], "output_dir"):  # one per output_dir
-        run_comparison(config, dry_run=args.dry_run, overwrite=args.re_evaluate)
+        run_comparison(config, dry_run=args.dry_run, overwrite=args.re_evaluate, only_variants=args.only_variants)
     return 0
