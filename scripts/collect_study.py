@@ -90,9 +90,15 @@ def main() -> None:
             for png in sorted(src.glob("*.png")):
                 copy(png, dst / png.name)
         if (src / EVAL_INPUTS).is_file():  # written last by compare: this seed's evaluation is complete
-            record = {"study": study, "exports": json.loads((src / EVAL_INPUTS).read_text())["exports"],
-                      "machine": machine, "commit": code_commit()}
-            (dst / SEED_RECORD).write_text(json.dumps(record, indent=2) + "\n")
+            exports = json.loads((src / EVAL_INPUTS).read_text())["exports"]
+            missing = sorted(set(study["variants"]) - set(exports))
+            if missing:  # a `compare --only-variants` evaluation: not a whole seed of this study, so not poolable
+                print(f"{src}: evaluated {sorted(exports)} only (not {missing}); {dst / SEED_RECORD} not written, "
+                      f"so this seed is not pooled with whole ones")
+                (dst / SEED_RECORD).unlink(missing_ok=True)
+            else:
+                record = {"study": study, "exports": exports, "machine": machine, "commit": code_commit()}
+                (dst / SEED_RECORD).write_text(json.dumps(record, indent=2) + "\n")
     machines_file = args.dest / "runs" / "machines.json"
     machines = json.loads(machines_file.read_text()) if machines_file.is_file() else {}
     for run in sorted((args.study / "train").glob("seed*/*/curves.jsonl")):

@@ -73,3 +73,20 @@ def test_collect_study_copies_reports_and_charges_each_kept_step_once(tmp_path):
 def test_collect_study_names_a_folder_that_is_not_a_study(tmp_path):
     proc = _collect(_config(tmp_path, tmp_path), tmp_path, tmp_path / "d", capture_output=True, text=True)
     assert proc.returncode == 2 and "holds no train/ folder" in proc.stderr
+
+
+def test_a_seed_evaluated_for_some_variants_only_is_copied_but_not_recorded_as_a_whole_seed(tmp_path):
+    study, dest = tmp_path / "study", tmp_path / "docs"
+    _curves(study / "train" / "seed0" / "vanilla" / "curves.jsonl", [(1, 4, 0.0, 1.0)])
+    (study / "eval" / "seed0").mkdir(parents=True)
+    (study / "eval" / "seed0" / "results.json").write_text("{}")
+    (study / "eval" / "seed0" / compare.EVAL_INPUTS).write_text(json.dumps({"exports": {"vanilla": "ab12"}}))
+    config = yaml.safe_load(_config(tmp_path, study).read_text())
+    config["variants"]["depth_reg"] = {"args": []}  # `compare --only-variants vanilla` evaluated one of two
+    (tmp_path / "study.yaml").write_text(yaml.safe_dump(config))
+    (dest / "seed0").mkdir(parents=True)
+    (dest / "seed0" / compare.SEED_RECORD).write_text("{}")  # left by an earlier, whole collection
+    done = _collect(tmp_path / "study.yaml", study, dest, check=True, capture_output=True, text=True)
+    assert (dest / "seed0" / "results.json").is_file()
+    assert not (dest / "seed0" / compare.SEED_RECORD).exists()
+    assert "evaluated ['vanilla'] only (not ['depth_reg'])" in done.stdout
