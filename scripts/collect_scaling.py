@@ -17,7 +17,8 @@ Writes OUT/results.json:
                                  "forward_controller_success", ...}}}
 
 and OUT/scaling.png: each metric on field_val against training steps (log axis), one line per variant (the mean
-over seeds, every seed as a dot), the raw-pixel and untrained VO rows and the forward controller drawn in.
+over seeds, every seed as a dot; the supervised ceiling in the VO panel alone), the raw-pixel and untrained VO rows
+and the forward controller drawn in.
 """
 
 from __future__ import annotations
@@ -112,6 +113,8 @@ def plot(runs: list[dict], references: dict, path: Path) -> None:
     colours = {"vanilla": "tab:blue", "depth_reg": "tab:orange", "supervised": "tab:green"}
     for ax, (key, title) in zip(axes, PLOTTED):
         for variant in VARIANTS:
+            if variant == "supervised" and key != "vo_skill":
+                continue  # the ceiling trains no predictor: only its VO row means something
             points = defaultdict(list)
             for run in runs:
                 value = run[key] if key == "closed_loop_success" else run["field_val"][key]
