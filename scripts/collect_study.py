@@ -77,9 +77,17 @@ def main() -> None:
         parser.error(f"{args.study} holds no train/ folder: is it a `depth-wm compare` output_dir?")
     study = study_definition(load_config(args.config))
     machine = this_machine()
+    seeds = sorted(p.name for p in (args.study / "eval").glob("seed*") if p.is_dir()) if (args.study / "eval").is_dir() else []
+    for seed in seeds:  # refuse before copying anything: a narrower evaluation must not replace a wider one
+        src, dst = args.study / "eval" / seed / "results.json", args.dest / seed / "results.json"
+        if src.is_file() and dst.is_file():
+            lost = sorted(set(json.loads(dst.read_text())["models"]) - set(json.loads(src.read_text())["models"]))
+            if lost:
+                parser.error(f"{dst} holds models {lost} that {src} lacks (an evaluation of fewer variants, e.g. "
+                             f"`compare --only-variants`); collecting it there would drop them. Collect it into "
+                             f"another folder: collect_scaling.py reads several folders per budget.")
     for name in ("report.md", "results.json", "curves.png"):
         copy(args.study / name, args.dest / name)
-    seeds = sorted(p.name for p in (args.study / "eval").glob("seed*") if p.is_dir()) if (args.study / "eval").is_dir() else []
     for i, seed in enumerate(seeds):
         src, dst = args.study / "eval" / seed, args.dest / seed
         for name in ("report.md", "results.json", "curves.png", "plan/results.json"):

@@ -90,3 +90,17 @@ def test_a_seed_evaluated_for_some_variants_only_is_copied_but_not_recorded_as_a
     assert (dest / "seed0" / "results.json").is_file()
     assert not (dest / "seed0" / compare.SEED_RECORD).exists()
     assert "evaluated ['vanilla'] only (not ['depth_reg'])" in done.stdout
+
+
+def test_a_narrower_evaluation_is_not_collected_over_a_wider_one(tmp_path):
+    study, dest = tmp_path / "study", tmp_path / "docs"
+    (study / "train").mkdir(parents=True)
+    (study / "eval" / "seed0").mkdir(parents=True)
+    (study / "eval" / "seed0" / "results.json").write_text(json.dumps({"models": {"depth_reg": {}}}))
+    (dest / "seed0").mkdir(parents=True)
+    wider = json.dumps({"models": {"vanilla": {}, "supervised": {}}})
+    (dest / "seed0" / "results.json").write_text(wider)
+    done = _collect(_config(tmp_path, study), study, dest, capture_output=True, text=True)
+    assert done.returncode == 2
+    assert "holds models ['supervised', 'vanilla'] that" in done.stderr and "Collect it into another folder" in done.stderr
+    assert (dest / "seed0" / "results.json").read_text() == wider
