@@ -54,11 +54,14 @@ def demo_table(results: dict, plan: dict | None) -> str:
     if plan is not None:
         controllers = plan["controllers"]
         episodes = plan["settings"]["episodes"]
-        base = ", ".join(f"{c} {controllers[c]['success']['value']:.0%}" for c in ("forward", "oracle") if c in controllers)
+
+        def success(name: str) -> str:
+            return f"{100 * controllers[name]['success']['value']:.0f} %"
+
+        base = ", ".join(f"{c} {success(c)}" for c in ("forward", "oracle") if c in controllers)
         lines.append(f"| Closed-loop success ({episodes} episodes; {base}) ↑ | "
-                     + " | ".join(f"{controllers[m]['success']['value']:.0%}" if m in controllers else "–" for m in models)
-                     + " |")
-    return "\n".join(lines).replace("%", " %")
+                     + " | ".join(success(m) if m in controllers else "–" for m in models) + " |")
+    return "\n".join(lines)
 
 
 def main(argv: list[str] | None = None) -> int:
