@@ -15,11 +15,13 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from pathlib import Path
 
 import torch
 from tqdm import tqdm
 
+from lerobot_depth_wm.common.errors import DepthWMError
 from lerobot_depth_wm.common.precision import cpu_description
 from lerobot_depth_wm.eval import teacher_agreement as ta
 from lerobot_depth_wm.eval import vo_probe
@@ -55,17 +57,26 @@ def main(argv: list[str] | None = None) -> None:
                         help="the --dataset the models trained on (the study's: field): both views' BatchNorm "
                              "statistics come from it, and the VO probes are fit on its training episodes and "
                              "scored on the others; default: each dataset its own statistics and probe")
+    parser.add_argument("--depth-cutoff-m", type=float, metavar="M",
+                        help="render the teacher's depth view at this cutoff instead of each model's own (what the "
+                             "teacher would hold at another cutoff; the models still saw their own in training)")
     parser.add_argument("--gap", type=int, default=5, help="VO probe frame gap (the study's: 5)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the frame mismatch and the probe's episode split")
     parser.add_argument("--out", type=Path, required=True, help="folder for teacher_agreement.json / .md")
     args = parser.parse_args(argv)
+    if args.depth_cutoff_m is not None and not args.depth_cutoff_m > 0:
+        parser.error(f"--depth-cutoff-m {args.depth_cutoff_m}: a cutoff is a distance in metres > 0")
     names = [spec.partition("=")[0] for spec in args.dataset]
     if args.train_data and args.train_data not in names:
         parser.error(f"--train-data {args.train_data!r} is not one of the --dataset names {names}")
     models = [load_policy(parse_source(spec, what="--policy"), device="cpu") for spec in args.policy]
+    if args.depth_cutoff_m is not None:
+        for model in models:
+            model.policy.config.depth_cutoff_m = args.depth_cutoff_m
     datasets = [load_dataset(parse_source(spec, what="--dataset")) for spec in args.dataset]
     datasets.sort(key=lambda d: d.name != args.train_data)  # the training data first: its statistics serve the rest
     results = {"cpu": cpu_description(), "gap": args.gap, "train_data": args.train_data, "seed": args.seed,
+               "depth_cutoff_m": args.depth_cutoff_m or "each model's own",
                "models": {m.name: {} for m in models}, "views": {}}
     splits = {m.name: {"rgb": {}, "teacher": {}} for m in models}
     stats: dict[str, dict | None] = {m.name: None for m in models}
@@ -101,4 +112,7 @@ def main(argv: list[str] | None = None) -> None:
 
 if __name__ == "__main__":
     torch.set_grad_enabled(False)
-    main()
+    try:
+        main()
+    except DepthWMError as err:  # a bad folder, a dataset without depth: one line saying what and where
+        sys.exit(f"teacher_agreement: {err}")

@@ -70,6 +70,10 @@ def test_the_script_writes_every_model_and_dataset_and_refuses_an_unknown_traini
               "--dataset", f"train={tiny_rgbd.root}", "--dataset", f"held={other.root}", "--gap", "1"]
     bad = subprocess.run([*script, "--train-data", "nope", "--out", str(tmp_path / "x")], capture_output=True, text=True)
     assert bad.returncode == 2 and "--train-data 'nope' is not one of the --dataset names ['train', 'held']" in bad.stderr
+    missing = subprocess.run([*script, "--dataset", f"gone={tmp_path / 'gone'}", "--out", str(tmp_path / "x")],
+                             capture_output=True, text=True)
+    assert missing.returncode == 1 and "Traceback" not in missing.stderr
+    assert f"--dataset 'gone={tmp_path / 'gone'}'" in missing.stderr and "neither an existing folder" in missing.stderr
     subprocess.run([*script, "--train-data", "train", "--out", str(tmp_path / "out")], check=True, capture_output=True)
     results = json.loads((tmp_path / "out" / "teacher_agreement.json").read_text())
     assert set(results["models"]["m"]) == {"train", "held"} and results["train_data"] == "train"
@@ -78,3 +82,8 @@ def test_the_script_writes_every_model_and_dataset_and_refuses_an_unknown_traini
         assert {"value", "ci"} <= set(row["rgb"]["vo_skill"]) and {"value", "ci"} <= set(row["teacher"]["vo_skill"])
     assert results["models"]["m"]["held"]["n_frames"] == 48
     assert "| m | held |" in (tmp_path / "out" / "teacher_agreement.md").read_text()
+    # Another cutoff renders another teacher view (the tiny scene's depth spans 0.2-3 m; the model's cutoff is 1 m).
+    subprocess.run([*script, "--depth-cutoff-m", "3", "--out", str(tmp_path / "far")], check=True, capture_output=True)
+    far = json.loads((tmp_path / "far" / "teacher_agreement.json").read_text())
+    assert far["views"]["held"]["cutoff_m"] == 3.0 and results["views"]["held"]["cutoff_m"] == 1.0
+    assert far["views"]["held"]["teacher_std"] != pytest.approx(results["views"]["held"]["teacher_std"], rel=0.05)
