@@ -126,6 +126,8 @@ def plot(runs: list[dict], references: dict, path: Path) -> None:
             ax.plot(steps, [sum(points[s]) / len(points[s]) for s in steps], "-o", color=colours[variant], label=variant)
             for s in steps:
                 ax.scatter([s] * len(points[s]), points[s], color=colours[variant], s=10, alpha=0.5)
+                ax.annotate(f"{len(points[s])} seed{'s' if len(points[s]) > 1 else ''}", (s, sum(points[s]) / len(points[s])),
+                            textcoords="offset points", xytext=(4, -9), fontsize=6, color=colours[variant])
         if key == "vo_skill":
             for row, style in (("raw pixels", ":"), ("untrained", "--")):
                 values = [v.get("field_val") for ref in references.values() for name, v in ref.items()
@@ -138,6 +140,9 @@ def plot(runs: list[dict], references: dict, path: Path) -> None:
             if values:
                 ax.axhline(sum(values) / len(values), color="grey", linestyle=":", label="forward controller")
         ax.set_xscale("log")
+        budgets = sorted({run["steps"] for run in runs})
+        ax.set_xticks(budgets, [str(b) for b in budgets])
+        ax.minorticks_off()
         ax.set_xlabel("training steps (batch 128)")
         ax.set_title(f"{title}, field_val" if key != "closed_loop_success" else title, fontsize=9)
         ax.legend(fontsize=7)
