@@ -62,6 +62,7 @@ def test_agreement_tells_aligned_latents_from_unrelated_ones():
     assert aligned["rgb"]["rank"] > 12 and aligned["n_frames"] == 400
 
 
+@pytest.mark.slow
 def test_the_script_writes_every_model_and_dataset_and_refuses_an_unknown_training_set(tiny_rgbd, policy_kit, make_dataset, tmp_path):
     kit = policy_kit(tiny_rgbd, frameskip=1)
     kit.save_trained_like(tmp_path / "model")
