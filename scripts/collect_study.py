@@ -1,6 +1,8 @@
 """Copy a `depth-wm compare` study's reports, curves and timings from its output_dir into a docs folder.
 
     python scripts/collect_study.py --config configs/compare/study_cpu.yaml outputs/study_cpu docs/results/study_cpu
+    python scripts/collect_study.py --config configs/compare/scaling_900.yaml outputs/scaling/steps900 \
+        docs/results/scaling/steps900_depth_reg --only-seeds 0 --only-variants depth_reg
 
 What is copied (weights, datasets and checkpoints are not):
   - report.md, results.json, curves.png at the root (the across-seed report; `--report-only` writes a partial one);
@@ -11,6 +13,9 @@ What is copied (weights, datasets and checkpoints are not):
     `depth-wm compare --report-only --seeds-from <dest>` can pool the seed once the output_dir is gone;
   - per seed and variant: the training curves (train/seed<k>/<variant>/curves.jsonl -> runs/seed<k>/<variant>.jsonl),
     and the machine each was trained on (runs/machines.json; runs collected earlier keep theirs);
+  - with --only-seeds / --only-variants (what `depth-wm compare` was run with), only those seeds' evaluations and
+    those variants' curves and training runs, and not the across-seed report at the root: an output_dir that
+    trains a budget one model per session also holds the other models' runs, finished or not;
   - timings.md: the minutes each training in <dest>/runs took, from the wall clock of its curves.jsonl
     (a pause longer than MAX_STEP_S between two logged steps, or a step logged again, is an interruption: the
     pause is not counted, and steps trained twice count once), with its machine.
@@ -72,12 +77,23 @@ def main() -> None:
                              "finished seed (seed<k>/study_inputs.json)")
     parser.add_argument("study", type=Path, help="the compare config's output_dir (e.g. outputs/study_cpu)")
     parser.add_argument("dest", type=Path, help="where the copies go (e.g. docs/results/study_cpu)")
+    parser.add_argument("--only-seeds", type=int, nargs="+", metavar="K",
+                        help="collect only these seeds (as `depth-wm compare --only-seeds`)")
+    parser.add_argument("--only-variants", nargs="+", metavar="NAME",
+                        help="collect only these variants' held-out curves and training runs (as `depth-wm compare "
+                             "--only-variants`)")
     args = parser.parse_args()
     if not (args.study / "train").is_dir():
         parser.error(f"{args.study} holds no train/ folder: is it a `depth-wm compare` output_dir?")
     study = study_definition(load_config(args.config))
+    unknown = sorted(set(args.only_variants or []) - set(study["variants"]))
+    if unknown:
+        parser.error(f"--only-variants {unknown}: not variants of {args.config} ({sorted(study['variants'])})")
+    wanted_seed = (lambda name: True) if not args.only_seeds else (lambda name: name in {f"seed{k}" for k in args.only_seeds})
+    wanted_variant = (lambda name: True) if not args.only_variants else (lambda name: name in args.only_variants)
     machine = this_machine()
-    seeds = sorted(p.name for p in (args.study / "eval").glob("seed*") if p.is_dir()) if (args.study / "eval").is_dir() else []
+    seeds = sorted(p.name for p in (args.study / "eval").glob("seed*") if p.is_dir() and wanted_seed(p.name)) \
+        if (args.study / "eval").is_dir() else []
     for seed in seeds:  # refuse before copying anything: a narrower evaluation must not replace a wider one
         src, dst = args.study / "eval" / seed / "results.json", args.dest / seed / "results.json"
         if src.is_file() and dst.is_file():
@@ -86,14 +102,16 @@ def main() -> None:
                 parser.error(f"{dst} holds models {lost} that {src} lacks (an evaluation of fewer variants, e.g. "
                              f"`compare --only-variants`); collecting it there would drop them. Collect it into "
                              f"another folder: collect_scaling.py reads several folders per budget.")
-    for name in ("report.md", "results.json", "curves.png"):
-        copy(args.study / name, args.dest / name)
+    if not (args.only_seeds or args.only_variants):  # the across-seed report is the whole study's
+        for name in ("report.md", "results.json", "curves.png"):
+            copy(args.study / name, args.dest / name)
     for i, seed in enumerate(seeds):
         src, dst = args.study / "eval" / seed, args.dest / seed
         for name in ("report.md", "results.json", "curves.png", "plan/results.json"):
             copy(src / name, dst / name)
         for held in sorted(src.glob("curves/*/heldout_curves.json")):
-            copy(held, dst / "curves" / held.parent.name / held.name)
+            if wanted_variant(held.parent.name):
+                copy(held, dst / "curves" / held.parent.name / held.name)
         if i == 0:
             for png in sorted(src.glob("*.png")):
                 copy(png, dst / png.name)
@@ -111,6 +129,8 @@ def main() -> None:
     machines = json.loads(machines_file.read_text()) if machines_file.is_file() else {}
     for run in sorted((args.study / "train").glob("seed*/*/curves.jsonl")):
         seed, variant = run.parent.parent.name, run.parent.name
+        if not (wanted_seed(seed) and wanted_variant(variant)):
+            continue
         copy(run, args.dest / "runs" / seed / f"{variant}.jsonl")
         machines[f"{seed}/{variant}"] = machine
     if machines:

@@ -22,12 +22,12 @@ def _curves(path, segments):
     path.write_text("\n".join(lines) + "\n")
 
 
-def _config(tmp_path, study):
+def _config(tmp_path, study, variants=("vanilla",)):
     path = tmp_path / "study.yaml"
     path.write_text(yaml.safe_dump({
         "output_dir": str(study), "datasets": {"field": {"root": str(tmp_path / "field"), "repo_id": "local/field"}},
         "train": {"dataset": "field", "config_path": str(REPO_ROOT / "configs" / "depth_lewm_cpu_study.json")},
-        "variants": {"vanilla": {"args": []}}, "evaluate": {"datasets": ["field"]}, "seeds": [0, 1]}))
+        "variants": {v: {"args": []} for v in variants}, "evaluate": {"datasets": ["field"]}, "seeds": [0, 1]}))
     return path
 
 
@@ -104,3 +104,27 @@ def test_a_narrower_evaluation_is_not_collected_over_a_wider_one(tmp_path):
     assert done.returncode == 2
     assert "holds models ['supervised', 'vanilla'] that" in done.stderr and "Collect it into another folder" in done.stderr
     assert (dest / "seed0" / "results.json").read_text() == wider
+
+
+def test_only_seeds_and_variants_collect_one_model_of_an_output_dir_that_holds_others(tmp_path):
+    study, dest = tmp_path / "study", tmp_path / "docs"
+    for seed, variant in (("seed0", "vanilla"), ("seed0", "depth_reg"), ("seed1", "vanilla")):
+        _curves(study / "train" / seed / variant / "curves.jsonl", [(1, 10, 0.0, 3.0)])
+    for seed, variant in (("seed0", "vanilla"), ("seed0", "depth_reg"), ("seed1", "vanilla")):  # curves left by earlier runs
+        (study / "eval" / seed / "curves" / variant).mkdir(parents=True)
+        (study / "eval" / seed / "curves" / variant / "heldout_curves.json").write_text("{}")
+    (study / "eval" / "seed0" / "results.json").write_text(json.dumps({"models": {"depth_reg": {}}}))
+    (study / "eval" / "seed1" / "results.json").write_text(json.dumps({"models": {"vanilla": {}}}))
+    (study / "report.md").write_text("# across seeds")
+    config = _config(tmp_path, study, variants=("vanilla", "depth_reg"))
+    bad = subprocess.run(
+        [sys.executable, str(REPO_ROOT / "scripts" / "collect_study.py"), "--config", str(config), str(study), str(dest),
+         "--only-variants", "depth_rge"], capture_output=True, text=True)
+    assert bad.returncode == 2 and "--only-variants ['depth_rge']: not variants of" in bad.stderr and not dest.exists()
+    subprocess.run([sys.executable, str(REPO_ROOT / "scripts" / "collect_study.py"), "--config", str(config), str(study),
+                    str(dest), "--only-seeds", "0", "--only-variants", "depth_reg"], check=True, capture_output=True)
+    files = sorted(str(p.relative_to(dest)) for p in dest.rglob("*") if p.is_file())
+    assert files == ["runs/machines.json", "runs/seed0/depth_reg.jsonl", "seed0/curves/depth_reg/heldout_curves.json",
+                     "seed0/results.json", "timings.md"]
+    assert list(json.loads((dest / "runs" / "machines.json").read_text())) == ["seed0/depth_reg"]
+    assert "| seed0 | depth_reg | 10 |" in (dest / "timings.md").read_text() and "vanilla" not in (dest / "timings.md").read_text()
