@@ -31,9 +31,9 @@ def _config(tmp_path, study, variants=("vanilla",)):
     return path
 
 
-def _collect(config, study, dest, **kw):
+def _collect(config, study, dest, *flags, **kw):
     return subprocess.run([sys.executable, str(REPO_ROOT / "scripts" / "collect_study.py"), "--config", str(config),
-                           str(study), str(dest)], **kw)
+                           str(study), str(dest), *flags], **kw)
 
 
 def test_collect_study_copies_reports_and_charges_each_kept_step_once(tmp_path):
@@ -117,12 +117,9 @@ def test_only_seeds_and_variants_collect_one_model_of_an_output_dir_that_holds_o
     (study / "eval" / "seed1" / "results.json").write_text(json.dumps({"models": {"vanilla": {}}}))
     (study / "report.md").write_text("# across seeds")
     config = _config(tmp_path, study, variants=("vanilla", "depth_reg"))
-    bad = subprocess.run(
-        [sys.executable, str(REPO_ROOT / "scripts" / "collect_study.py"), "--config", str(config), str(study), str(dest),
-         "--only-variants", "depth_rge"], capture_output=True, text=True)
+    bad = _collect(config, study, dest, "--only-variants", "depth_rge", capture_output=True, text=True)
     assert bad.returncode == 2 and "--only-variants ['depth_rge']: not variants of" in bad.stderr and not dest.exists()
-    subprocess.run([sys.executable, str(REPO_ROOT / "scripts" / "collect_study.py"), "--config", str(config), str(study),
-                    str(dest), "--only-seeds", "0", "--only-variants", "depth_reg"], check=True, capture_output=True)
+    _collect(config, study, dest, "--only-seeds", "0", "--only-variants", "depth_reg", check=True, capture_output=True)
     files = sorted(str(p.relative_to(dest)) for p in dest.rglob("*") if p.is_file())
     assert files == ["runs/machines.json", "runs/seed0/depth_reg.jsonl", "seed0/curves/depth_reg/heldout_curves.json",
                      "seed0/results.json", "timings.md"]
