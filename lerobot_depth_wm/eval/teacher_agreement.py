@@ -69,9 +69,7 @@ def _hidden(policy, images: torch.Tensor, chunk: int) -> torch.Tensor:
 def _normalised(policy, h: torch.Tensor, stats: tuple[torch.Tensor, torch.Tensor]) -> torch.Tensor:
     """(n, hidden) -> (n, D): the rest of the projector, BatchNorm with `stats` = (mean, biased var)."""
     proj = policy.model.projector
-    mean, var = stats
-    h = (h - mean) * torch.rsqrt(var + proj.norm.eps) * proj.norm.weight + proj.norm.bias
-    return proj.fc2(proj.act(h))
+    return proj.fc2(proj.act(proj.normalize(h, *stats)))
 
 
 @torch.no_grad()
@@ -131,15 +129,13 @@ def vo_skills(splits: dict[str, vo_probe.ProbeSplit], probe_train: str | None = 
     scored on its held-out ones; with it, fit on that dataset's training episodes and scored on every other
     dataset whole (and on its own held-out episodes).
     """
+    results = vo_probe.probe_each(splits, probe_train, test_fraction=test_fraction, seed=seed, gap=gap,
+                                  n_bootstrap=n_bootstrap)
     out = {}
-    for name, split in splits.items():
-        fit = splits[probe_train] if probe_train else split
-        tr, te = vo_probe.split_episodes(fit.episode_index, test_fraction, seed)
-        test = split.select(te) if name == fit.name else split
-        try:
-            skill = vo_probe.fit_and_evaluate(fit.select(tr), test, gap=gap, n_bootstrap=n_bootstrap,
-                                              seed=seed).to_dict()["heldout_skill"]
+    for name, result in results.items():
+        if isinstance(result, vo_probe.ProbeError):
+            out[name] = {"error": str(result)}
+        else:
+            skill = result.to_dict()["heldout_skill"]
             out[name] = {"value": skill["value"], "ci": [skill["ci_low"], skill["ci_high"]]}
-        except vo_probe.ProbeError as err:
-            out[name] = {"error": str(err)}
     return out

@@ -51,6 +51,12 @@ class Projector(nn.Module):
             h = self._masked_batch_norm(h, None if mask is None else mask.reshape(-1), update_stats)
         return self.fc2(self.act(h)).reshape(*lead, -1)
 
+    def normalize(self, h: Tensor, mean: Tensor, var: Tensor) -> Tensor:
+        """(n, hidden) -> (n, hidden) float32: BatchNorm's affine normalisation with the given statistics
+        (mean, biased var), e.g. a training set's to encode held-out frames as the model's batches were."""
+        bn = self.norm
+        return (h.float() - mean) * torch.rsqrt(var + bn.eps) * bn.weight.float() + bn.bias.float()
+
     def _masked_batch_norm(self, h: Tensor, mask: Tensor | None, update_stats: bool) -> Tensor:
         bn = self.norm
         hf = h.float()
@@ -58,7 +64,7 @@ class Projector(nn.Module):
         if rows.shape[0] < 2:
             rows = hf  # nothing to estimate from: fall back to all rows
         mean, var = rows.mean(0), rows.var(0, unbiased=False)
-        out = (hf - mean) * torch.rsqrt(var + bn.eps) * bn.weight.float() + bn.bias.float()
+        out = self.normalize(hf, mean, var)
         if update_stats:
             with torch.no_grad():
                 n = rows.shape[0]
@@ -80,7 +86,7 @@ class Projector(nn.Module):
             torch.distributed.all_reduce(count)
         mean = all_reduce_sum((w * hf).sum(0)) / count  # (hidden,)
         var = all_reduce_sum((w * (hf - mean).square()).sum(0)) / count  # (hidden,), biased
-        out = (hf - mean) * torch.rsqrt(var + bn.eps) * bn.weight.float() + bn.bias.float()
+        out = self.normalize(hf, mean, var)
         if update_stats:
             with torch.no_grad():
                 n = count.item()
