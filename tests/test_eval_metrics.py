@@ -89,6 +89,23 @@ def test_vo_probe_never_tests_on_training_episodes_and_pairs_stay_in_episode():
         vo_probe.split_episodes(np.zeros(10))
 
 
+
+def test_probe_each_fits_on_the_named_dataset_and_keeps_going_past_one_that_fails():
+    lat, dp, eps = _motion_dataset()
+    a = vo_probe.ProbeSplit(lat, dp, eps, "a")
+    lat_b, dp_b, eps_b = _motion_dataset(n_episodes=3, seed=1)
+    b = vo_probe.ProbeSplit(lat_b, dp_b, eps_b, "b")
+    short = vo_probe.ProbeSplit(lat[:6], dp[:6], np.repeat([0, 1], 3), "short")  # 3-frame episodes: no gap-5 pair
+    own = vo_probe.probe_each({"a": a, "b": b, "short": short}, gap=1, n_bootstrap=20)
+    train, test = vo_probe.split_episodes(eps, seed=0)
+    assert own["a"].train == ("a", train) and own["a"].test == ("a", test)
+    assert own["b"].train[0] == "b" and isinstance(own["short"], vo_probe.ProbeError)
+    fit_on_a = vo_probe.probe_each({"a": a, "b": b, "short": short}, "a", gap=5, n_bootstrap=20)
+    assert fit_on_a["a"].to_dict() == vo_probe.fit_and_evaluate(a.select(train), a.select(test), gap=5,
+                                                                n_bootstrap=20).to_dict()
+    assert fit_on_a["b"].train == ("a", train) and fit_on_a["b"].test == ("b", [0, 1, 2])  # b is scored whole
+    assert isinstance(fit_on_a["short"], vo_probe.ProbeError) and "0 test pairs" in str(fit_on_a["short"])
+
 # ------------------------------------------------------------------------------------------------ surprise
 def _encoded_from_dynamics(model, n_episodes=4, n_frames=50, seed=0, image_variants=None):
     lat, act, eps = model.generate(n_episodes, n_frames, seed=seed)

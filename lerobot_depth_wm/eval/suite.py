@@ -95,23 +95,14 @@ def _as_specs(items) -> list[str]:
 def _vo_rows(splits: dict[str, vo_probe.ProbeSplit], options: EvalOptions, skipped: list[str], row: str) -> dict:
     """One probe row: {dataset: result} with the suite's splits (each dataset's own, or --probe-train's)."""
     out = {}
-    kw = {"gap": options.vo_gap, "n_bootstrap": options.n_bootstrap, "seed": options.seed}
-    try:
-        if options.probe_train is None:
-            for d, split in splits.items():
-                try:
-                    tr, te = vo_probe.split_episodes(split.episode_index, options.probe_test_fraction, options.seed)
-                    out[d] = vo_probe.fit_and_evaluate(split.select(tr), split.select(te), **kw).to_dict()
-                except vo_probe.ProbeError as err:
-                    skipped.append(f"VO probe of {row} on {d}: {err}")
+    fit_on = "" if options.probe_train is None else f" (probe-train {options.probe_train})"
+    for d, result in vo_probe.probe_each(splits, options.probe_train, test_fraction=options.probe_test_fraction,
+                                         seed=options.seed, gap=options.vo_gap,
+                                         n_bootstrap=options.n_bootstrap).items():
+        if isinstance(result, vo_probe.ProbeError):
+            skipped.append(f"VO probe of {row} on {d}{fit_on}: {result}")
         else:
-            p = splits[options.probe_train]
-            tr, te = vo_probe.split_episodes(p.episode_index, options.probe_test_fraction, options.seed)
-            for d, split in splits.items():
-                test = split.select(te) if d == options.probe_train else split
-                out[d] = vo_probe.fit_and_evaluate(p.select(tr), test, **kw).to_dict()
-    except vo_probe.ProbeError as err:
-        skipped.append(f"VO probe of {row} (probe-train {options.probe_train}): {err}")
+            out[d] = result.to_dict()
     return out
 
 

@@ -370,3 +370,24 @@ def fit_and_evaluate(
             "mse_per_dim": dict(zip(_dim_names(dims), (float(v) for v in (err**2).mean(axis=0)))),
         },
     )
+
+
+def probe_each(splits: dict[str, ProbeSplit], probe_train: str | None = None, *,
+               test_fraction: float = DEFAULT_TEST_FRACTION, seed: int = 0,
+               **fit_kw) -> dict[str, VOProbeResult | ProbeError]:
+    """The held-out probe of every dataset in `splits`, {name: result, or the ProbeError that stopped it}.
+
+    Without `probe_train` each dataset's probe is fit on its own training episodes and scored on its held-out
+    ones; with it, the probe is fit on that dataset's training episodes and scored on every other dataset
+    whole (and on its own held-out episodes). `fit_kw` go to fit_and_evaluate (gap, n_bootstrap, ...).
+    """
+    out: dict[str, VOProbeResult | ProbeError] = {}
+    for name, split in splits.items():
+        fit = split if probe_train is None else splits[probe_train]
+        try:
+            train, test = split_episodes(fit.episode_index, test_fraction, seed)
+            out[name] = fit_and_evaluate(fit.select(train), split.select(test) if name == fit.name else split,
+                                         seed=seed, **fit_kw)
+        except ProbeError as err:
+            out[name] = err
+    return out
