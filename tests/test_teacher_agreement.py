@@ -3,6 +3,7 @@ the depth loss compares in training, its teacher view is the preprocessor's, and
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import subprocess
 import sys
@@ -62,20 +63,34 @@ def test_agreement_tells_aligned_latents_from_unrelated_ones():
     assert aligned["rgb"]["rank"] > 12 and aligned["n_frames"] == 400
 
 
+def _script():
+    """scripts/teacher_agreement.py as a module: its main() runs in this process (no second interpreter to start)."""
+    spec = importlib.util.spec_from_file_location("teacher_agreement_script", REPO_ROOT / "scripts" / "teacher_agreement.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
 @pytest.mark.slow
-def test_the_script_writes_every_model_and_dataset_and_refuses_an_unknown_training_set(tiny_rgbd, policy_kit, make_dataset, tmp_path):
+def test_the_script_writes_every_model_and_dataset_and_refuses_an_unknown_training_set(tiny_rgbd, policy_kit, make_dataset,
+                                                                                       tmp_path, capsys):
     kit = policy_kit(tiny_rgbd, frameskip=1)
     kit.save_trained_like(tmp_path / "model")
     other = make_dataset(n_episodes=3, n_frames=16, seed=1)
-    script = [sys.executable, str(REPO_ROOT / "scripts" / "teacher_agreement.py"), "--policy", f"m={tmp_path / 'model'}",
-              "--dataset", f"train={tiny_rgbd.root}", "--dataset", f"held={other.root}", "--gap", "1"]
-    bad = subprocess.run([*script, "--train-data", "nope", "--out", str(tmp_path / "x")], capture_output=True, text=True)
-    assert bad.returncode == 2 and "--train-data 'nope' is not one of the --dataset names ['train', 'held']" in bad.stderr
-    missing = subprocess.run([*script, "--dataset", f"gone={tmp_path / 'gone'}", "--out", str(tmp_path / "x")],
+    args = ["--policy", f"m={tmp_path / 'model'}", "--dataset", f"train={tiny_rgbd.root}", "--dataset",
+            f"held={other.root}", "--gap", "1"]
+    script = _script()
+    with pytest.raises(SystemExit) as bad:
+        script.main([*args, "--train-data", "nope", "--out", str(tmp_path / "x")])
+    assert bad.value.code == 2
+    assert "--train-data 'nope' is not one of the --dataset names ['train', 'held']" in capsys.readouterr().err
+    # A missing folder is one line from the command, not a traceback (the one case that needs its own process).
+    missing = subprocess.run([sys.executable, str(REPO_ROOT / "scripts" / "teacher_agreement.py"), *args,
+                              "--dataset", f"gone={tmp_path / 'gone'}", "--out", str(tmp_path / "x")],
                              capture_output=True, text=True)
     assert missing.returncode == 1 and "Traceback" not in missing.stderr
     assert f"--dataset 'gone={tmp_path / 'gone'}'" in missing.stderr and "neither an existing folder" in missing.stderr
-    subprocess.run([*script, "--train-data", "train", "--out", str(tmp_path / "out")], check=True, capture_output=True)
+    script.main([*args, "--train-data", "train", "--out", str(tmp_path / "out")])
     results = json.loads((tmp_path / "out" / "teacher_agreement.json").read_text())
     assert set(results["models"]["m"]) == {"train", "held"} and results["train_data"] == "train"
     for row in results["models"]["m"].values():
@@ -84,7 +99,7 @@ def test_the_script_writes_every_model_and_dataset_and_refuses_an_unknown_traini
     assert results["models"]["m"]["held"]["n_frames"] == 48
     assert "| m | held |" in (tmp_path / "out" / "teacher_agreement.md").read_text()
     # Another cutoff renders another teacher view (the tiny scene's depth spans 0.2-3 m; the model's cutoff is 1 m).
-    subprocess.run([*script, "--depth-cutoff-m", "3", "--out", str(tmp_path / "far")], check=True, capture_output=True)
+    script.main([*args, "--depth-cutoff-m", "3", "--out", str(tmp_path / "far")])
     far = json.loads((tmp_path / "far" / "teacher_agreement.json").read_text())
     assert far["views"]["held"]["cutoff_m"] == 3.0 and results["views"]["held"]["cutoff_m"] == 1.0
     assert far["views"]["held"]["teacher_std"] != pytest.approx(results["views"]["held"]["teacher_std"], rel=0.05)
