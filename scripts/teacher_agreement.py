@@ -6,9 +6,9 @@
 
 For every (model, dataset): the mean cos of each frame's RGB latent and its depth teacher's latent (1 - the
 training's depth_loss), the same for mismatched frames, each latent's rank, between-episode share and VO skill,
-and how much the teacher's input changes from frame to frame. Writes OUT/teacher_agreement.json and
-OUT/teacher_agreement.md. A model trained without the depth term (vanilla) is measured with its config's depth
-rendering all the same: what the teacher would say to it.
+and how much the teacher's input (each model's own depth rendering) changes from frame to frame. Writes
+OUT/teacher_agreement.json and OUT/teacher_agreement.md. A model trained without the depth term (vanilla) is
+measured with its config's depth rendering all the same: what the teacher would say to it.
 """
 
 from __future__ import annotations
@@ -43,7 +43,8 @@ def table(results: dict) -> str:
                 f"| {_fmt(r['rgb']['rank'], 2)} / {_fmt(r['teacher']['rank'], 2)} "
                 f"| {_fmt(r['rgb']['share'])} / {_fmt(r['teacher']['share'])} "
                 f"| {_fmt(r['rgb']['vo_skill'].get('value'))} / {_fmt(r['teacher']['vo_skill'].get('value'))} "
-                f"| {_fmt(views['rgb_std'])} / {_fmt(views['teacher_std'])} |")
+                f"| {_fmt(views['rgb_std'])} / {_fmt(r['teacher_view']['std'])} "
+                f"({r['teacher_view']['cutoff_m']:g} m) |")
     return "\n".join(lines) + "\n"
 
 
@@ -88,12 +89,13 @@ def main(argv: list[str] | None = None) -> None:
             if rendering not in views:
                 views[rendering] = ta.read_views(data, cfg)
             rgb, teacher = views[rendering]
-            results["views"][data.name] = {"rgb_std": ta.view_std(rgb), "teacher_std": ta.view_std(teacher),
-                                           "cutoff_m": cfg.depth_cutoff_m}
+            results["views"][data.name] = {"rgb_std": ta.view_std(rgb)}
             z_rgb, z_teacher, own = ta.encode_as_in_training(model.policy, rgb, teacher, stats[model.name])
             if data.name == args.train_data:
                 stats[model.name] = own
-            results["models"][model.name][data.name] = ta.agreement(z_rgb, z_teacher, data.episode_index, args.seed)
+            row = ta.agreement(z_rgb, z_teacher, data.episode_index, args.seed)
+            row["teacher_view"] = {"cutoff_m": cfg.depth_cutoff_m, "std": ta.view_std(teacher)}  # the model's own
+            results["models"][model.name][data.name] = row
             if data.delta_pose is not None:
                 for view, z in (("rgb", z_rgb), ("teacher", z_teacher)):
                     splits[model.name][view][data.name] = vo_probe.ProbeSplit(z, data.delta_pose, data.episode_index,

@@ -101,5 +101,7 @@ def test_the_script_writes_every_model_and_dataset_and_refuses_an_unknown_traini
     # Another cutoff renders another teacher view (the tiny scene's depth spans 0.2-3 m; the model's cutoff is 1 m).
     script.main([*args, "--depth-cutoff-m", "3", "--out", str(tmp_path / "far")])
     far = json.loads((tmp_path / "far" / "teacher_agreement.json").read_text())
-    assert far["views"]["held"]["cutoff_m"] == 3.0 and results["views"]["held"]["cutoff_m"] == 1.0
-    assert far["views"]["held"]["teacher_std"] != pytest.approx(results["views"]["held"]["teacher_std"], rel=0.05)
+    far_view, near_view = far["models"]["m"]["held"]["teacher_view"], results["models"]["m"]["held"]["teacher_view"]
+    assert far_view["cutoff_m"] == 3.0 and near_view["cutoff_m"] == 1.0
+    assert far_view["std"] != pytest.approx(near_view["std"], rel=0.05)
+    assert "(3 m) |" in (tmp_path / "far" / "teacher_agreement.md").read_text()
