@@ -87,14 +87,15 @@ def main(argv: list[str] | None = None) -> None:
             cfg = model.policy.config
             rendering = (cfg.depth_key, cfg.depth_cutoff_m, cfg.depth_unit, cfg.depth_polarity)
             if rendering not in views:
-                views[rendering] = ta.read_views(data, cfg)
-            rgb, teacher = views[rendering]
-            results["views"][data.name] = {"rgb_std": ta.view_std(rgb)}
+                rgb, teacher = ta.read_views(data, cfg)
+                views[rendering] = rgb, teacher, ta.view_std(rgb), ta.view_std(teacher)
+            rgb, teacher, rgb_std, teacher_std = views[rendering]
+            results["views"][data.name] = {"rgb_std": rgb_std}
             z_rgb, z_teacher, own = ta.encode_as_in_training(model.policy, rgb, teacher, stats[model.name])
             if data.name == args.train_data:
                 stats[model.name] = own
             row = ta.agreement(z_rgb, z_teacher, data.episode_index, args.seed)
-            row["teacher_view"] = {"cutoff_m": cfg.depth_cutoff_m, "std": ta.view_std(teacher)}  # the model's own
+            row["teacher_view"] = {"cutoff_m": cfg.depth_cutoff_m, "std": teacher_std}  # the model's own
             results["models"][model.name][data.name] = row
             if data.delta_pose is not None:
                 for view, z in (("rgb", z_rgb), ("teacher", z_teacher)):

@@ -89,7 +89,6 @@ def test_vo_probe_never_tests_on_training_episodes_and_pairs_stay_in_episode():
         vo_probe.split_episodes(np.zeros(10))
 
 
-
 def test_probe_each_fits_on_the_named_dataset_and_keeps_going_past_one_that_fails():
     lat, dp, eps = _motion_dataset()
     a = vo_probe.ProbeSplit(lat, dp, eps, "a")
@@ -105,6 +104,7 @@ def test_probe_each_fits_on_the_named_dataset_and_keeps_going_past_one_that_fail
                                                                 n_bootstrap=20).to_dict()
     assert fit_on_a["b"].train == ("a", train) and fit_on_a["b"].test == ("b", [0, 1, 2])  # b is scored whole
     assert isinstance(fit_on_a["short"], vo_probe.ProbeError) and "0 test pairs" in str(fit_on_a["short"])
+
 
 # ------------------------------------------------------------------------------------------------ surprise
 def _encoded_from_dynamics(model, n_episodes=4, n_frames=50, seed=0, image_variants=None):
