@@ -11,14 +11,19 @@ Writes OUT/results.json:
 
     {"runs": [{"variant", "steps", "seed", "dtype", "train_minutes", "cpu", "source",
                "field_val": {"rank", "share", "vo_skill", "vo_skill_ci", "teleport_auroc", "reversal_auroc",
-                             "rollout_goal_h10", "rollout_goal_h20"}, "field_dusk": {...}, "offroad": {...},
-               "closed_loop_success"}],
+                             "rollout_goal_h10", "rollout_goal_h20", "surprise_separation"},
+               "field_dusk": {...}, "offroad": {...}, "closed_loop_success"}],
+     "differences": [{"steps", "dtype", "variant", "baseline": "vanilla", "seeds",
+                      "field_val": {metric: {"mean", "ci_low", "ci_high", "values", ...}}, ..., "closed_loop_success"}],
      "references": {"<source>": {"raw pixels" | "oracle" | "untrained (...)": {dataset: vo_skill},
                                  "forward_controller_success", ...}}}
 
-and OUT/scaling.png: each metric on field_val against training steps (log axis), one line per variant (the mean
-over seeds, every seed as a dot; the supervised ceiling in the VO panel alone), the raw-pixel and untrained VO rows
-and the forward controller drawn in.
+plus "differences": each variant's paired difference from vanilla at each budget (the same seed, the same data:
+variant - vanilla within a seed, then the Student-t interval over those seeds, lerobot_depth_wm/eval/seeds.py),
+also written as OUT/differences.md; and OUT/scaling.png: each metric on field_val against training steps (log
+axis), one line per variant (the mean over seeds, every seed as a dot; the supervised ceiling in the VO panel
+alone; the ablations dashed, without dots), the raw-pixel and untrained VO rows and the forward controller drawn
+in.
 """
 
 from __future__ import annotations
@@ -32,8 +37,14 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from collect_study import training_minutes  # noqa: E402  (the study's own minutes rule)
 
+from lerobot_depth_wm.eval.seeds import paired_difference  # noqa: E402
+
 DATASETS = ("field_val", "field_dusk", "offroad")
-VARIANTS = ("vanilla", "depth_reg", "supervised")
+BASELINE = "vanilla"
+ABLATIONS = ("capacity_only", "depth_only", "grayscale_teacher")  # depth_reg's parts and its non-geometric control
+VARIANTS = (BASELINE, "depth_reg", *ABLATIONS, "supervised")
+COMPARED = ("vo_skill", "rank", "share", "teleport_auroc", "reversal_auroc", "rollout_goal_h10", "rollout_goal_h20",
+            "surprise_separation")  # the row metrics whose paired difference from vanilla is written
 PLOTTED = (("vo_skill", "VO held-out skill (gap 5)"), ("rank", "latent effective rank"),
            ("reversal_auroc", "reversal AUROC"), ("closed_loop_success", "closed-loop success"))
 
@@ -62,6 +73,7 @@ def dataset_row(metrics: dict, variant: str, dataset: str) -> dict:
         "reversal_auroc": _value(surprise, "per_type", "reversal", "auroc"),
         "rollout_goal_h10": _value(rollout, "h10", "goal"),
         "rollout_goal_h20": _value(rollout, "h20", "goal"),
+        "surprise_separation": _value(surprise, "overall", "separation"),
     }
 
 
@@ -103,6 +115,56 @@ def collect_folder(steps: int, folder: Path, dtype: str | None = None) -> tuple[
     return runs, references
 
 
+def differences(runs: list[dict]) -> list[dict]:
+    """Each variant's paired difference from vanilla at each (steps, dtype), over the seeds that have both; the
+    supervised ceiling is left out (it trains no predictor: only its VO row is comparable, and it is a reference)."""
+    by_key = defaultdict(dict)
+    for run in runs:
+        by_key[(run["steps"], str(run["dtype"]), run["variant"])][run["seed"]] = run
+    out = []
+    for (steps, dtype, variant), seeds in sorted(by_key.items(), key=lambda kv: (*kv[0][:2], VARIANTS.index(kv[0][2]))):
+        baseline = by_key.get((steps, dtype, BASELINE), {})
+        paired = sorted(set(seeds) & set(baseline))
+        if variant in (BASELINE, "supervised") or not paired:
+            continue
+
+        def diff(get) -> dict:
+            return paired_difference({s: get(seeds[s]) for s in paired}, {s: get(baseline[s]) for s in paired}).to_dict()
+
+        out.append({
+            "steps": steps, "dtype": dtype, "variant": variant, "baseline": BASELINE, "seeds": paired,
+            **{d: {m: diff(lambda r, d=d, m=m: r[d][m]) for m in COMPARED} for d in DATASETS},
+            "closed_loop_success": diff(lambda r: r["closed_loop_success"]),
+        })
+    return out
+
+
+DIFFERENCE_ROWS = (("field_val", "vo_skill", "field_val VO held-out skill", 3), ("field_val", "rank", "field_val rank", 2),
+                   ("field_val", "reversal_auroc", "field_val reversal AUROC", 3),
+                   ("field_val", "rollout_goal_h20", "field_val rollout goal h=20", 3),
+                   ("offroad", "rank", "offroad rank", 2), ("offroad", "surprise_separation", "offroad surprise separation", 1))
+
+
+def differences_markdown(diffs: list[dict]) -> str:
+    """The paired differences as a table: mean [95 % t interval] (the per-seed differences)."""
+    def cell(e: dict, digits: int) -> str:
+        if e["mean"] is None:
+            return "-"
+        values = ", ".join(f"{v:+.{digits}f}" for v in e["values"])
+        interval = f" [{e['ci_low']:+.{digits}f}, {e['ci_high']:+.{digits}f}]" if e["ci_low"] is not None else ""
+        return f"{e['mean']:+.{digits}f}{interval} ({values})"
+
+    head = ["| steps, dtype | variant - vanilla | seeds | " + " | ".join(r[2] for r in DIFFERENCE_ROWS) + " |",
+            "|---|---|---|" + "---|" * len(DIFFERENCE_ROWS)]
+    rows = [f"| {d['steps']}, {d['dtype']} | {d['variant']} | {', '.join(map(str, d['seeds']))} | "
+            + " | ".join(cell(d[dataset][metric], digits) for dataset, metric, _, digits in DIFFERENCE_ROWS) + " |"
+            for d in diffs]
+    return ("# Paired differences from vanilla, by budget\n\nWritten by scripts/collect_scaling.py from results.json: "
+            "variant - vanilla within each seed, then the mean and its two-sided 95 % Student-t interval over the "
+            "seeds (none with one seed; t = 12.7 with 2 seeds, 4.30 with 3), the per-seed differences in brackets.\n\n"
+            + "\n".join(head + rows) + "\n")
+
+
 def plot(runs: list[dict], references: dict, path: Path) -> None:
     import matplotlib
 
@@ -110,7 +172,8 @@ def plot(runs: list[dict], references: dict, path: Path) -> None:
     import matplotlib.pyplot as plt
 
     fig, axes = plt.subplots(1, len(PLOTTED), figsize=(4.2 * len(PLOTTED), 3.6))
-    colours = {"vanilla": "tab:blue", "depth_reg": "tab:orange", "supervised": "tab:green"}
+    colours = {"vanilla": "tab:blue", "depth_reg": "tab:orange", "supervised": "tab:green", "capacity_only": "tab:purple",
+               "depth_only": "tab:brown", "grayscale_teacher": "tab:grey"}
     for ax, (key, title) in zip(axes, PLOTTED):
         for variant in VARIANTS:
             if variant == "supervised" and key != "vo_skill":
@@ -123,8 +186,9 @@ def plot(runs: list[dict], references: dict, path: Path) -> None:
             if not points:
                 continue
             steps = sorted(points)
-            ax.plot(steps, [sum(points[s]) / len(points[s]) for s in steps], "-o", color=colours[variant], label=variant)
-            for s in steps:
+            ax.plot(steps, [sum(points[s]) / len(points[s]) for s in steps], "--o" if variant in ABLATIONS else "-o",
+                    color=colours[variant], label=variant, linewidth=0.8 if variant in ABLATIONS else 1.5)
+            for s in steps if variant not in ABLATIONS else ():  # the ablations' lines alone, to keep it legible
                 ax.scatter([s] * len(points[s]), points[s], color=colours[variant], s=10, alpha=0.5)
                 ax.annotate(f"{len(points[s])} seed{'s' if len(points[s]) > 1 else ''}", (s, sum(points[s]) / len(points[s])),
                             textcoords="offset points", xytext=(4, -9), fontsize=6, color=colours[variant])
@@ -169,9 +233,13 @@ def main() -> None:
         references.update(refs)
     runs.sort(key=lambda r: (r["steps"], r["variant"], r["seed"], str(r["dtype"])))
     args.out.mkdir(parents=True, exist_ok=True)
-    (args.out / "results.json").write_text(json.dumps({"runs": runs, "references": references}, indent=1) + "\n")
+    diffs = differences(runs)
+    (args.out / "results.json").write_text(
+        json.dumps({"runs": runs, "differences": diffs, "references": references}, indent=1) + "\n")
+    (args.out / "differences.md").write_text(differences_markdown(diffs))
     plot(runs, references, args.out / "scaling.png")
-    print(f"{len(runs)} runs -> {args.out / 'results.json'}, {args.out / 'scaling.png'}")
+    print(f"{len(runs)} runs, {len(diffs)} paired differences -> {args.out / 'results.json'}, "
+          f"{args.out / 'differences.md'}, {args.out / 'scaling.png'}")
 
 
 if __name__ == "__main__":

@@ -7,6 +7,7 @@ import shutil
 import subprocess
 import sys
 
+import pytest
 from conftest import REPO_ROOT
 
 STUDY = REPO_ROOT / "docs" / "results" / "study_cpu"  # the committed CPU study: 300 steps, float32, 3 seeds
@@ -17,7 +18,8 @@ def test_rows_carry_each_runs_evaluation_plan_minutes_and_machine(tmp_path):
     out = tmp_path / "scaling"
     subprocess.run([*SCRIPT, "--budget", f"300:float32={STUDY}", "--out", str(out)], check=True, capture_output=True)
     runs = json.loads((out / "results.json").read_text())["runs"]
-    assert {(r["variant"], r["seed"]) for r in runs} == {(v, s) for v in ("vanilla", "depth_reg") for s in (0, 1, 2)}
+    variants = ("vanilla", "depth_reg", "capacity_only", "depth_only", "grayscale_teacher")  # the study's five
+    assert {(r["variant"], r["seed"]) for r in runs} == {(v, s) for v in variants for s in (0, 1, 2)}
     assert (out / "scaling.png").stat().st_size > 10_000
     for run in runs:
         seed = f"seed{run['seed']}"
@@ -29,6 +31,8 @@ def test_rows_carry_each_runs_evaluation_plan_minutes_and_machine(tmp_path):
         reversal = results["surprise"][run["variant"]]["field_dusk"]["per_type"]["reversal"]["auroc"]["value"]
         assert run["field_dusk"]["reversal_auroc"] == reversal
         assert run["closed_loop_success"] == plan[run["variant"]]["success"]["value"]
+        separation = results["surprise"][run["variant"]]["offroad"]["overall"]["separation"]["value"]
+        assert run["offroad"]["surprise_separation"] == separation
         assert run["steps"] == 300 and run["dtype"] == "float32" and run["train_minutes"] > 5 and "cores" in run["cpu"]
 
 
@@ -38,3 +42,24 @@ def test_a_budget_that_is_not_what_the_runs_trained_is_refused(tmp_path):
     shutil.copytree(STUDY / "runs" / "seed0", folder / "runs" / "seed0")
     run = subprocess.run([*SCRIPT, "--budget", f"900={folder}", "--out", str(tmp_path / "o")], capture_output=True, text=True)
     assert run.returncode != 0 and "300 steps trained, but --budget says 900" in run.stderr
+
+
+def test_differences_are_paired_by_seed_with_a_t_interval_over_seeds(tmp_path):
+    out = tmp_path / "scaling"
+    subprocess.run([*SCRIPT, "--budget", f"300:float32={STUDY}", "--out", str(out)], check=True, capture_output=True)
+    written = json.loads((out / "results.json").read_text())
+    row = {(r["variant"], r["seed"]): r for r in written["runs"]}
+    diffs = written["differences"]
+    assert [d["variant"] for d in diffs] == ["depth_reg", "capacity_only", "depth_only", "grayscale_teacher"]
+    for diff in diffs:
+        assert diff["steps"] == 300 and diff["seeds"] == [0, 1, 2] and diff["baseline"] == "vanilla"
+        per_seed = [row[(diff["variant"], s)]["field_val"]["vo_skill"] - row[("vanilla", s)]["field_val"]["vo_skill"]
+                    for s in (0, 1, 2)]
+        vo = diff["field_val"]["vo_skill"]
+        mean = sum(per_seed) / 3
+        sd = (sum((x - mean) ** 2 for x in per_seed) / 2) ** 0.5
+        assert vo["values"] == pytest.approx(per_seed) and vo["mean"] == pytest.approx(mean)
+        assert vo["ci_high"] - vo["mean"] == pytest.approx(4.303 * sd / 3 ** 0.5, rel=1e-3)  # t(0.975, 2 df)
+    table = (out / "differences.md").read_text()
+    depth_reg = diffs[0]["offroad"]["surprise_separation"]
+    assert "| 300, float32 | depth_reg | 0, 1, 2 |" in table and f"{depth_reg['mean']:+.1f} [" in table
