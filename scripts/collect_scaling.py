@@ -20,7 +20,10 @@ Writes OUT/results.json:
 
 plus "differences": each variant's paired difference from vanilla at each budget (the same seed, the same data:
 variant - vanilla within a seed, then the Student-t interval over those seeds, lerobot_depth_wm/eval/seeds.py),
-also written as OUT/differences.md; and OUT/scaling.png: each metric on field_val against training steps (log
+also written as OUT/differences.md; OUT/across_seeds/<steps>_<dtype>/{report.md,results.json}: the compare
+run's across-seed report (every metric, the paper's Table-1 directions) of each budget with vanilla and depth_reg in
+two or more seeds, pooled from the per-model evaluations of each seed (which must share their settings); and
+OUT/scaling.png: each metric on field_val against training steps (log
 axis), one line per variant (the mean over seeds, every seed as a dot; the supervised ceiling in the VO panel
 alone; the ablations dashed, without dots), the raw-pixel and untrained VO rows and the forward controller drawn
 in.
@@ -37,12 +40,13 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from collect_study import training_minutes  # noqa: E402  (the study's own minutes rule)
 
-from lerobot_depth_wm.eval.seeds import paired_difference  # noqa: E402
+from lerobot_depth_wm.eval.seeds import paired_difference, write_aggregate  # noqa: E402
 
 DATASETS = ("field_val", "field_dusk", "offroad")
 BASELINE = "vanilla"
 ABLATIONS = ("capacity_only", "depth_only", "grayscale_teacher")  # depth_reg's parts and its non-geometric control
 VARIANTS = (BASELINE, "depth_reg", *ABLATIONS, "supervised")
+PAPER_DOMAINS = {"in": ["field_val"], "out": ["field_dusk", "offroad"]}  # study_cpu.yaml's paper_table
 COMPARED = ("vo_skill", "rank", "share", "teleport_auroc", "reversal_auroc", "rollout_goal_h10", "rollout_goal_h20",
             "surprise_separation")  # the row metrics whose paired difference from vanilla is written
 PLOTTED = (("vo_skill", "VO held-out skill (gap 5)"), ("rank", "latent effective rank"),
@@ -137,6 +141,45 @@ def differences(runs: list[dict]) -> list[dict]:
             "closed_loop_success": diff(lambda r: r["closed_loop_success"]),
         })
     return out
+
+
+def pooled_results(sources: list[Path], models: list[str]) -> dict:
+    """One seed's evaluations of `models`, run alone or beside others (the same settings and datasets: a model
+    evaluated alone has the numbers it has beside the others), as one results.json for the across-seed report."""
+    merged = None
+    for source in sources:
+        results = json.loads((source / "results.json").read_text())
+        if merged is None:
+            merged = {"settings": results["settings"], "datasets": results["datasets"], "models": {}, "metrics": {}}
+        elif (results["settings"], results["datasets"]) != (merged["settings"], merged["datasets"]):
+            raise SystemExit(f"{source / 'results.json'}: evaluated with other settings or datasets than "
+                             f"{sources[0] / 'results.json'}, so their models cannot be pooled; evaluate them alike.")
+        for metric, entries in results["metrics"].items():
+            merged["metrics"].setdefault(metric, {}).update(entries)  # keyed by model (and the reference rows)
+        merged["models"].update({m: results["models"][m] for m in models if m in results["models"]})
+    merged["models"] = {m: merged["models"][m] for m in models}
+    return merged
+
+
+def write_across_seeds(runs: list[dict], out: Path) -> list[Path]:
+    """The across-seed report of each budget where vanilla and depth_reg both have >= 2 seeds, with the variants
+    (not the supervised ceiling) that every one of those seeds has."""
+    written = []
+    for steps, dtype in sorted({(r["steps"], str(r["dtype"])) for r in runs}):
+        budget = [r for r in runs if (r["steps"], str(r["dtype"])) == (steps, dtype) and r["variant"] != "supervised"]
+        seeds = sorted({r["seed"] for r in budget if r["variant"] == BASELINE}
+                       & {r["seed"] for r in budget if r["variant"] == "depth_reg"})
+        if len(seeds) < 2:
+            continue
+        models = [v for v in VARIANTS if all(any(r["variant"] == v and r["seed"] == s for r in budget) for s in seeds)]
+        per_seed = {s: pooled_results(sorted({Path(r["source"]) for r in budget if r["seed"] == s and r["variant"] in models}),
+                                      models) for s in seeds}
+        folder = out / "across_seeds" / f"{steps}_{dtype}"
+        write_aggregate(folder, per_seed, baseline=BASELINE, paper_model="depth_reg", domains=PAPER_DOMAINS,
+                        seed_sources={s: ", ".join(sorted({r["source"] for r in budget if r["seed"] == s and r["variant"] in models}))
+                                      for s in seeds})
+        written.append(folder)
+    return written
 
 
 DIFFERENCE_ROWS = (("field_val", "vo_skill", "field_val VO held-out skill", 3), ("field_val", "rank", "field_val rank", 2),
@@ -237,9 +280,11 @@ def main() -> None:
     (args.out / "results.json").write_text(
         json.dumps({"runs": runs, "differences": diffs, "references": references}, indent=1) + "\n")
     (args.out / "differences.md").write_text(differences_markdown(diffs))
+    across = write_across_seeds(runs, args.out)
     plot(runs, references, args.out / "scaling.png")
     print(f"{len(runs)} runs, {len(diffs)} paired differences -> {args.out / 'results.json'}, "
-          f"{args.out / 'differences.md'}, {args.out / 'scaling.png'}")
+          f"{args.out / 'differences.md'}, {args.out / 'scaling.png'}; across-seed reports: "
+          + ", ".join(str(f) for f in across))
 
 
 if __name__ == "__main__":

@@ -63,3 +63,47 @@ def test_differences_are_paired_by_seed_with_a_t_interval_over_seeds(tmp_path):
     table = (out / "differences.md").read_text()
     depth_reg = diffs[0]["offroad"]["surprise_separation"]
     assert "| 300, float32 | depth_reg | 0, 1, 2 |" in table and f"{depth_reg['mean']:+.1f} [" in table
+
+
+def test_the_across_seed_report_of_a_whole_study_is_the_studys_own(tmp_path):
+    out = tmp_path / "scaling"
+    subprocess.run([*SCRIPT, "--budget", f"300:float32={STUDY}", "--out", str(out)], check=True, capture_output=True)
+    pooled = json.loads((out / "across_seeds" / "300_float32" / "results.json").read_text())
+    study = json.loads((STUDY / "results.json").read_text())  # written by the compare run that evaluated all five
+    assert pooled["models"] == study["models"] and pooled["seeds"] == [0, 1, 2]
+    assert pooled["paper_table1"] == study["paper_table1"] and pooled["rows"] == study["rows"]
+    assert "paper's direction reproduced" in (out / "across_seeds" / "300_float32" / "report.md").read_text()
+
+
+def _one_model_study(folder, variant):
+    """The committed study as if `variant` had been evaluated alone in each seed (its own results.json)."""
+    others = {"vanilla", "depth_reg", "capacity_only", "depth_only", "grayscale_teacher"} - {variant}
+    for seed in ("seed0", "seed1", "seed2"):
+        results = json.loads((STUDY / seed / "results.json").read_text())
+        results["models"] = {variant: results["models"][variant]}
+        results["metrics"] = {metric: {k: v for k, v in entries.items() if k not in others}
+                              for metric, entries in results["metrics"].items()}
+        (folder / seed).mkdir(parents=True)
+        (folder / seed / "results.json").write_text(json.dumps(results))
+        (folder / "runs" / seed).mkdir(parents=True)
+        shutil.copy(STUDY / "runs" / seed / f"{variant}.jsonl", folder / "runs" / seed)
+
+
+def test_models_evaluated_apart_are_pooled_by_seed_unless_their_settings_differ(tmp_path):
+    _one_model_study(tmp_path / "v", "vanilla")
+    _one_model_study(tmp_path / "d", "depth_reg")
+    cmd = [*SCRIPT, "--budget", f"300:float32={tmp_path / 'v'}", "--budget", f"300:float32={tmp_path / 'd'}",
+           "--out", str(tmp_path / "o")]
+    subprocess.run(cmd, check=True, capture_output=True)
+    pooled = json.loads((tmp_path / "o" / "across_seeds" / "300_float32" / "results.json").read_text())
+    study = json.loads((STUDY / "results.json").read_text())
+    assert pooled["models"] == ["vanilla", "depth_reg"]
+    for mine, theirs in zip(pooled["paper_table1"], study["paper_table1"], strict=True):
+        assert mine["label"] == theirs["label"] and mine["vs_baseline"]["depth_reg"] == theirs["vs_baseline"]["depth_reg"]
+        assert mine["paper_direction_reproduced"]["depth_reg"] == theirs["paper_direction_reproduced"]["depth_reg"]
+    bad = tmp_path / "d" / "seed1" / "results.json"
+    results = json.loads(bad.read_text())
+    results["settings"]["vo_gap"] += 1
+    bad.write_text(json.dumps(results))
+    run = subprocess.run(cmd, capture_output=True, text=True)
+    assert run.returncode != 0 and "evaluated with other settings or datasets" in run.stderr and str(bad) in run.stderr
