@@ -18,15 +18,14 @@ Writes OUT/results.json:
      "references": {"<source>": {"raw pixels" | "oracle" | "untrained (...)": {dataset: vo_skill},
                                  "forward_controller_success", ...}}}
 
-plus "differences": each variant's paired difference from vanilla at each budget (the same seed, the same data:
-variant - vanilla within a seed, then the Student-t interval over those seeds, lerobot_depth_wm/eval/seeds.py),
-also written as OUT/differences.md; OUT/across_seeds/<steps>_<dtype>/{report.md,results.json}: the compare
-run's across-seed report (every metric, the paper's Table-1 directions) of each budget with vanilla and depth_reg in
-two or more seeds, pooled from the per-model evaluations of each seed (which must share their settings); and
-OUT/scaling.png: each metric on field_val against training steps (log
-axis), one line per variant (the mean over seeds, every seed as a dot; the supervised ceiling in the VO panel
-alone; the ablations dashed, without dots), the raw-pixel and untrained VO rows and the forward controller drawn
-in.
+where "differences" holds each variant's paired difference from vanilla at each budget (variant - vanilla within a
+seed, the same data, then the Student-t interval over those seeds: lerobot_depth_wm/eval/seeds.py), also written as
+OUT/differences.md. Also writes OUT/across_seeds/<steps>_<dtype>/{report.md,results.json}, the compare run's
+across-seed report (every metric, the paper's Table-1 directions) of each budget where vanilla and depth_reg have two
+or more seeds, pooled per seed from models evaluated one at a time (their settings must agree); and OUT/scaling.png,
+each metric on field_val against training steps (log axis), one line per variant (the mean over seeds, every seed as
+a dot; the supervised ceiling in the VO panel alone; the ablations dashed, without dots), the raw-pixel and
+untrained VO rows and the forward controller drawn in.
 """
 
 from __future__ import annotations
