@@ -24,7 +24,7 @@ OUT/differences.md. Also writes OUT/across_seeds/<steps>_<dtype>/{report.md,resu
 across-seed report (every metric, the paper's Table-1 directions) of each budget where vanilla and depth_reg have two
 or more seeds, pooled per seed from models evaluated one at a time (their settings must agree); and OUT/scaling.png,
 each metric on field_val against training steps (log axis), one line per variant (the mean over seeds, every seed as
-a dot; the supervised ceiling in the VO panel alone; the ablations dashed, without dots), the raw-pixel and
+a dot; the supervised ceiling in the VO panel alone; the ablations dashed, their seeds named in the legend), the raw-pixel and
 untrained VO rows and the forward controller drawn in.
 """
 
@@ -228,8 +228,10 @@ def plot(runs: list[dict], references: dict, path: Path) -> None:
             if not points:
                 continue
             steps = sorted(points)
+            label = variant if variant not in ABLATIONS else (  # their seeds in the legend, not beside each point
+                f"{variant} (seeds: " + ", ".join(f"{len(points[s])} at {s}" for s in steps) + ")")
             ax.plot(steps, [sum(points[s]) / len(points[s]) for s in steps], "--o" if variant in ABLATIONS else "-o",
-                    color=colours[variant], label=variant, linewidth=0.8 if variant in ABLATIONS else 1.5)
+                    color=colours[variant], label=label, linewidth=0.8 if variant in ABLATIONS else 1.5)
             for s in steps if variant not in ABLATIONS else ():  # the ablations' lines alone, to keep it legible
                 ax.scatter([s] * len(points[s]), points[s], color=colours[variant], s=10, alpha=0.5)
                 ax.annotate(f"{len(points[s])} seed{'s' if len(points[s]) > 1 else ''}", (s, sum(points[s]) / len(points[s])),
