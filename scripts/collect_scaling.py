@@ -171,12 +171,11 @@ def write_across_seeds(runs: list[dict], out: Path) -> list[Path]:
         if len(seeds) < 2:
             continue
         models = [v for v in VARIANTS if all(any(r["variant"] == v and r["seed"] == s for r in budget) for s in seeds)]
-        per_seed = {s: pooled_results(sorted({Path(r["source"]) for r in budget if r["seed"] == s and r["variant"] in models}),
-                                      models) for s in seeds}
+        sources = {s: sorted({Path(r["source"]) for r in budget if r["seed"] == s and r["variant"] in models}) for s in seeds}
         folder = out / "across_seeds" / f"{steps}_{dtype}"
-        write_aggregate(folder, per_seed, baseline=BASELINE, paper_model="depth_reg", domains=PAPER_DOMAINS,
-                        seed_sources={s: ", ".join(sorted({r["source"] for r in budget if r["seed"] == s and r["variant"] in models}))
-                                      for s in seeds})
+        write_aggregate(folder, {s: pooled_results(sources[s], models) for s in seeds}, baseline=BASELINE,
+                        paper_model="depth_reg", domains=PAPER_DOMAINS,
+                        seed_sources={s: ", ".join(map(str, sources[s])) for s in seeds})
         written.append(folder)
     return written
 
