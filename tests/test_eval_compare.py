@@ -146,7 +146,7 @@ def test_only_variants_trains_just_the_named_variants(tmp_path, capsys):
 def test_the_scaling_configs_are_the_study_at_other_budgets():
     study = compare.load_config(REPO_ROOT / "configs" / "compare" / "study_cpu.yaml")
     for name, steps, seeds in (("scaling_300_bf16", None, [0]), ("scaling_900", "900", [0, 1, 2]),
-                               ("scaling_2700", "2700", [0])):
+                               ("scaling_2700", "2700", [0, 1, 2])):
         config = compare.load_config(REPO_ROOT / "configs" / "compare" / f"{name}.yaml")
         for section in ("datasets", "evaluate", "curves", "plan", "paper_table"):  # taken whole from the study
             assert config[section] == study[section], (name, section)
