@@ -252,8 +252,12 @@ def plot(runs: list[dict], references: dict, path: Path) -> None:
         ax.minorticks_off()
         ax.set_xlabel("training steps (batch 128)")
         ax.set_title(f"{title}, field_val" if key != "closed_loop_success" else title, fontsize=9)
-        ax.legend(fontsize=7)
-    fig.tight_layout()
+    legend = {}  # one legend below the panels, so that none covers a point
+    for ax in axes:
+        for handle, label in zip(*ax.get_legend_handles_labels()):
+            legend.setdefault(label, handle)
+    fig.legend(legend.values(), legend.keys(), loc="lower center", ncol=5, fontsize=7, frameon=False)
+    fig.tight_layout(rect=(0, 0.12, 1, 1))
     fig.savefig(path, dpi=110)
     plt.close(fig)
 
