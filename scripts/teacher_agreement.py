@@ -104,7 +104,7 @@ def main(argv: list[str] | None = None) -> None:
         del views
     for model in models:
         for view, view_splits in splits[model.name].items():
-            skills = ta.vo_skills(view_splits, args.train_data, gap=args.gap, seed=args.seed) if view_splits else {}
+            skills = vo_probe.heldout_skills(view_splits, args.train_data, gap=args.gap, seed=args.seed) if view_splits else {}
             for name, row in results["models"][model.name].items():
                 row[view]["vo_skill"] = skills.get(name, {"error": "the dataset has no delta_pose"})
     args.out.mkdir(parents=True, exist_ok=True)

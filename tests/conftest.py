@@ -25,6 +25,16 @@ sys.path.insert(0, str(TESTS_DIR))  # helper modules (hub_fixtures, eval_fixture
 from eval_fixtures import DEPTH_KEY, RGB_KEY, contract_features  # noqa: E402
 
 
+def load_script(name: str):
+    """scripts/<name>.py as a module, so a test runs its main() in this process (no second interpreter to start)."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location(f"{name}_script", REPO_ROOT / "scripts" / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
 @pytest.fixture(scope="session", autouse=True)
 def temporary_files_stay_in_the_session_folder(tmp_path_factory):
     """The temp dir of the tests and of every subprocess they start is a folder of pytest's own (which it

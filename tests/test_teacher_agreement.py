@@ -3,7 +3,6 @@ the depth loss compares in training, its teacher view is the preprocessor's, and
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import subprocess
 import sys
@@ -12,7 +11,7 @@ import numpy as np
 import pytest
 import torch
 
-from conftest import REPO_ROOT
+from conftest import REPO_ROOT, load_script
 from eval_fixtures import DEPTH_KEY, RGB_KEY
 from lerobot_depth_wm.eval import teacher_agreement as ta
 from lerobot_depth_wm.eval.data import load_dataset, parse_source
@@ -63,14 +62,6 @@ def test_agreement_tells_aligned_latents_from_unrelated_ones():
     assert aligned["rgb"]["rank"] > 12 and aligned["n_frames"] == 400
 
 
-def _script():
-    """scripts/teacher_agreement.py as a module: its main() runs in this process (no second interpreter to start)."""
-    spec = importlib.util.spec_from_file_location("teacher_agreement_script", REPO_ROOT / "scripts" / "teacher_agreement.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
 @pytest.mark.slow
 def test_the_script_writes_every_model_and_dataset_and_refuses_an_unknown_training_set(tiny_rgbd, policy_kit, make_dataset,
                                                                                        tmp_path, capsys):
@@ -79,7 +70,7 @@ def test_the_script_writes_every_model_and_dataset_and_refuses_an_unknown_traini
     other = make_dataset(n_episodes=3, n_frames=16, seed=1)
     args = ["--policy", f"m={tmp_path / 'model'}", "--dataset", f"train={tiny_rgbd.root}", "--dataset",
             f"held={other.root}", "--gap", "1"]
-    script = _script()
+    script = load_script("teacher_agreement")
     with pytest.raises(SystemExit) as bad:
         script.main([*args, "--train-data", "nope", "--out", str(tmp_path / "x")])
     assert bad.value.code == 2

@@ -30,7 +30,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from lerobot_depth_wm.eval import spread, vo_probe
+from lerobot_depth_wm.eval import spread
 from lerobot_depth_wm.eval.data import EvalDataError, EvalDataset
 from lerobot_depth_wm.model.teacher_view import LUMA_WEIGHTS
 from lerobot_depth_wm.processor_depth_lewm import depth_to_grayscale
@@ -117,25 +117,4 @@ def agreement(z_rgb: np.ndarray, z_teacher: np.ndarray, episodes: np.ndarray, se
     for name, z in (("rgb", z_rgb), ("teacher", z_teacher)):
         row = spread.latent_spread(z, episodes)
         out[name] = {"rank": row["effective_rank"], "share": row["between_episode_share"]}
-    return out
-
-
-def vo_skills(splits: dict[str, vo_probe.ProbeSplit], probe_train: str | None = None, *, gap: int = 5,
-              test_fraction: float = vo_probe.DEFAULT_TEST_FRACTION, n_bootstrap: int = 1000,
-              seed: int = 0) -> dict[str, dict]:
-    """Held-out VO skill of one kind of latent on each dataset, {dataset: {"value", "ci"} or {"error"}}.
-
-    As the suite does: without `probe_train` each dataset's probe is fit on its own training episodes and
-    scored on its held-out ones; with it, fit on that dataset's training episodes and scored on every other
-    dataset whole (and on its own held-out episodes).
-    """
-    results = vo_probe.probe_each(splits, probe_train, test_fraction=test_fraction, seed=seed, gap=gap,
-                                  n_bootstrap=n_bootstrap)
-    out = {}
-    for name, result in results.items():
-        if isinstance(result, vo_probe.ProbeError):
-            out[name] = {"error": str(result)}
-        else:
-            skill = result.to_dict()["heldout_skill"]
-            out[name] = {"value": skill["value"], "ci": [skill["ci_low"], skill["ci_high"]]}
     return out

@@ -391,3 +391,22 @@ def probe_each(splits: dict[str, ProbeSplit], probe_train: str | None = None, *,
         except ProbeError as err:
             out[name] = err
     return out
+
+
+def heldout_skills(splits: dict[str, ProbeSplit], probe_train: str | None = None, *, gap: int = DEFAULT_GAP,
+                   test_fraction: float = DEFAULT_TEST_FRACTION, n_bootstrap: int = 1000,
+                   seed: int = 0) -> dict[str, dict]:
+    """Held-out VO skill of one kind of feature on each dataset, {dataset: {"value", "ci"} or {"error"}}.
+
+    `probe_each`'s splits (each dataset's own, or fit on `probe_train`'s training episodes), reduced to the
+    held-out skill and its interval, with a dataset the probe cannot score kept as its error message.
+    """
+    out = {}
+    for name, result in probe_each(splits, probe_train, test_fraction=test_fraction, seed=seed, gap=gap,
+                                   n_bootstrap=n_bootstrap).items():
+        if isinstance(result, ProbeError):
+            out[name] = {"error": str(result)}
+        else:
+            skill = result.to_dict()["heldout_skill"]
+            out[name] = {"value": skill["value"], "ci": [skill["ci_low"], skill["ci_high"]]}
+    return out
