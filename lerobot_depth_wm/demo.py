@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import copy
+import json
 import platform
 import shutil
 import time
@@ -27,6 +28,7 @@ import torch
 import yaml
 
 from lerobot_depth_wm.common.errors import ConfigError
+from lerobot_depth_wm.common.precision import cpu_description
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_CONFIG = REPO_ROOT / "configs" / "compare" / "demo.yaml"
@@ -74,6 +76,14 @@ def _link_plots(markdown: str, prefix: str) -> str:
     return markdown.replace("](", f"]({prefix}").replace(f"]({prefix}http", "](http")
 
 
+def _training_dtypes(output_dir: Path) -> str:
+    """The dtype each model trained in (`dtype: auto` resolved), as the evaluation recorded it: "bfloat16"."""
+    results = output_dir / "eval" / "results.json"
+    models = json.loads(results.read_text()).get("models", {}) if results.is_file() else {}
+    dtypes = sorted({m.get("config", {}).get("dtype", "?") for m in models.values()})
+    return " / ".join(dtypes) or "an unrecorded dtype"
+
+
 def write_demo_report(output_dir: Path, stage_seconds: dict[str, float], total_seconds: float, quick: bool) -> Path:
     eval_report = (output_dir / "eval" / "report.md").read_text()
     stages = "\n".join(f"| {name} | {seconds:.0f} s |" for name, seconds in stage_seconds.items())
@@ -86,8 +96,8 @@ Produced by `depth-wm demo{' --quick' if quick else ''}` with
 configs/compare/demo.yaml. These are CPU-sized models trained for minutes on procedural scenes: the numbers
 show that the pipeline measures what the paper measures, they are not the paper's results.
 
-**Wall time of this run: {total_seconds / 60:.1f} min** on {platform.machine()} with {torch.get_num_threads()} torch threads
-({platform.processor() or platform.platform()}).
+**Wall time of this run: {total_seconds / 60:.1f} min** on {cpu_description()}, {torch.get_num_threads()} torch threads,
+training in {_training_dtypes(output_dir)} ({platform.platform()}).
 
 | stage | wall time |
 |---|---|

@@ -8,6 +8,7 @@ from pathlib import Path
 import pytest
 import yaml
 
+from lerobot_depth_wm.common.precision import auto_dtype, cpu_description
 from lerobot_depth_wm.demo import DEFAULT_CONFIG, deep_update, demo_config
 from lerobot_depth_wm.common.errors import ConfigError
 from lerobot_depth_wm.eval.compare import validate_config
@@ -94,6 +95,8 @@ def test_demo_end_to_end_writes_the_report_with_every_metric_and_plot(tmp_path, 
 
     report = (out / "report.md").read_text()
     assert "Wall time of this run:" in report and "train depth_reg (lerobot-train)" in report
+    # It names the CPU and the dtype the trainings ran in (`dtype: auto` resolved on this machine).
+    assert f"on {cpu_description()}" in report and f"training in {auto_dtype('cpu')}" in report
     for row in ("VO probe MSE", "Surprise separation", "Rollout goal sim. (h=4)", "Subspace overlap"):
         for dataset in ("field_val", "offroad"):
             if row == "Subspace overlap":
