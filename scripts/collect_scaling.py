@@ -25,7 +25,8 @@ across-seed report (every metric, the paper's Table-1 directions) of each budget
 or more seeds, pooled per seed from models evaluated one at a time (their settings must agree); and OUT/scaling.png,
 each metric on field_val against training steps (log axis), one line per variant (the mean over seeds, every seed as
 a dot; the supervised ceiling in the VO panel alone; the ablations dashed, their seeds named in the legend), the raw-pixel and
-untrained VO rows and the forward controller drawn in.
+untrained VO rows and the forward controller drawn in. The lines and seed counts are the runs of the dtype most runs
+trained in; a run in another dtype (the 300-step bf16 runs repeat seed 0) is a cross beside them, not one more seed.
 """
 
 from __future__ import annotations
@@ -33,7 +34,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-from collections import defaultdict
+from collections import Counter, defaultdict
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -206,6 +207,27 @@ def differences_markdown(diffs: list[dict]) -> str:
             + "\n".join(head + rows) + "\n")
 
 
+def line_dtype(runs: list[dict]) -> str:
+    """The dtype the plot's lines are drawn in: that of most runs (the study's); runs in another are marked apart."""
+    return Counter(str(run["dtype"]) for run in runs).most_common(1)[0][0]
+
+
+def plotted_points(runs: list[dict], key: str, variant: str) -> tuple[dict[int, list[float]], list[tuple[int, float, str]]]:
+    """({steps: values}, [(steps, value, dtype)]): `variant`'s field_val `key` per budget in the line's dtype (one value
+    per seed), and its runs in any other dtype, which repeat a seed at another precision and so are not more seeds."""
+    dtype = line_dtype(runs)
+    points, others = defaultdict(list), []
+    for run in runs:
+        value = run[key] if key == "closed_loop_success" else run["field_val"][key]
+        if run["variant"] != variant or value is None:
+            continue
+        if str(run["dtype"]) == dtype:
+            points[run["steps"]].append(value)
+        else:
+            others.append((run["steps"], value, str(run["dtype"])))
+    return dict(points), others
+
+
 def plot(runs: list[dict], references: dict, path: Path) -> None:
     import matplotlib
 
@@ -219,11 +241,10 @@ def plot(runs: list[dict], references: dict, path: Path) -> None:
         for variant in VARIANTS:
             if variant == "supervised" and key != "vo_skill":
                 continue  # the ceiling trains no predictor: only its VO row means something
-            points = defaultdict(list)
-            for run in runs:
-                value = run[key] if key == "closed_loop_success" else run["field_val"][key]
-                if run["variant"] == variant and value is not None:
-                    points[run["steps"]].append(value)
+            points, others = plotted_points(runs, key, variant)
+            for dtype in sorted({d for _, _, d in others}):  # the same seeds at another precision: crosses, no line
+                marked = [(s, v) for s, v, d in others if d == dtype]
+                ax.scatter(*zip(*marked), marker="x", s=28, color=colours[variant], label=f"{variant}, {dtype}")
             if not points:
                 continue
             steps = sorted(points)

@@ -8,7 +8,7 @@ import subprocess
 import sys
 
 import pytest
-from conftest import REPO_ROOT
+from conftest import REPO_ROOT, load_script
 
 STUDY = REPO_ROOT / "docs" / "results" / "study_cpu"  # the committed CPU study: 300 steps, float32, 3 seeds
 SCRIPT = [sys.executable, str(REPO_ROOT / "scripts" / "collect_scaling.py")]
@@ -107,3 +107,24 @@ def test_models_evaluated_apart_are_pooled_by_seed_unless_their_settings_differ(
     bad.write_text(json.dumps(results))
     run = subprocess.run(cmd, capture_output=True, text=True)
     assert run.returncode != 0 and "evaluated with other settings or datasets" in run.stderr and str(bad) in run.stderr
+
+
+def test_a_seed_repeated_in_another_dtype_is_marked_apart_not_counted_as_a_seed(tmp_path):
+    bf16 = REPO_ROOT / "docs" / "results" / "scaling" / "steps300_bf16"  # seed 0 of vanilla and depth_reg in bf16
+    out = tmp_path / "scaling"
+    subprocess.run([*SCRIPT, "--budget", f"300:float32={STUDY}", "--budget", f"300={bf16}", "--out", str(out)],
+                   check=True, capture_output=True)
+    written = json.loads((out / "results.json").read_text())
+    runs = written["runs"]
+    assert sorted((r["variant"], r["seed"]) for r in runs if r["dtype"] == "bfloat16") == [("depth_reg", 0), ("vanilla", 0)]
+    collect = load_script("collect_scaling")
+    assert collect.line_dtype(runs) == "float32"
+    for variant in ("vanilla", "depth_reg"):
+        points, others = collect.plotted_points(runs, "vo_skill", variant)
+        float32 = [r["field_val"]["vo_skill"] for r in runs if r["variant"] == variant and r["dtype"] == "float32"]
+        assert points == {300: float32} and len(float32) == 3  # the study's three seeds, not four
+        bf16_run = next(r for r in runs if r["variant"] == variant and r["dtype"] == "bfloat16")
+        assert others == [(300, bf16_run["field_val"]["vo_skill"], "bfloat16")]
+    # Each precision has its own paired difference: the bf16 seed does not join the float32 interval.
+    keys = [(d["steps"], d["dtype"], d["variant"], d["seeds"]) for d in written["differences"] if d["variant"] == "depth_reg"]
+    assert keys == [(300, "bfloat16", "depth_reg", [0]), (300, "float32", "depth_reg", [0, 1, 2])]

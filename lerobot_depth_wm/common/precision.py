@@ -7,8 +7,8 @@ pass), the compiled / AOTInductor deployment step's `--precision auto` and the b
 - x86 CPUs with native bf16 matmul instructions: AMX tiles (`amx_bf16`, Intel Xeon 4th gen+) or AVX512-BF16
   (`avx512_bf16`, Intel Cooper Lake+, AMD Zen 4+). oneDNN runs PyTorch's bf16 matmuls on them at 4-4.5x
   float32's rate (2048^2 matmul on the project's 2-core machines, measured when this rule was planned: AMX
-  1350 vs 300 GFLOP/s, AVX512-BF16 722 vs 175; only the AVX2 EPYC's rows are in benchmarks/RESULTS.md so
-  far), and a training step at ~2-2.3x.
+  1350 vs 300 GFLOP/s, AVX512-BF16 722 vs 175), and a training step at ~2-2.3x (the study recipe's
+  lerobot-train step on the 2-core AVX512-BF16 EPYC: 2.26x, benchmarks/RESULTS.md).
 - Any other CPU (AVX2-only x86, arm64 without a measured bf16 path): no. oneDNN emulates bf16 there by
   converting to float32 and back, several times slower than float32 itself.
 The CPU's flags come from /proc/cpuinfo (what `lscpu` prints); where that file does not exist, from
