@@ -26,8 +26,10 @@ from safetensors.torch import load_file
 REPO = Path(__file__).parent.parent
 BIN = Path(sys.executable).parent
 PER_RANK_BATCH = 2
-FLAGS = [  # tiny model; dropout off so one process and two draw the same function
+FLAGS = [  # tiny model; dropout off so one process and two draw the same function; float32, not `dtype: auto`'s
+    # bf16 on a native-bf16 CPU, whose rounding differs between a batch of 4 and two of 2 far beyond these tolerances
     f"--config_path={REPO / 'configs' / 'depth_lewm_cpu.json'}", "--dataset.video_backend=pyav",
+    "--policy.dtype=float32", "--policy.teacher_dtype=float32",
     "--policy.image_size=32", "--policy.encoder_depth=2", "--policy.predictor_depth=1", "--policy.device=cpu",
     "--policy.push_to_hub=false", "--policy.predictor_dropout=0", "--policy.optimizer_lr=0.001",
     "--steps=1", "--save_freq=1", "--log_freq=1", "--num_workers=0",
