@@ -20,7 +20,9 @@ CLIPS = [3, 7, 11, 15, 20, 25, 31]  # clips with no padded frame (frameskip 1, h
 
 
 def test_latents_are_the_ones_the_depth_loss_compares(tiny_rgbd, policy_kit):
-    kit = policy_kit(tiny_rgbd, frameskip=1)
+    # float32 training, as the script encodes: `dtype: auto`'s bf16 autocast on a native-bf16 CPU rounds the
+    # training-side depth loss by ~1e-2, far above the 1e-5 this checks
+    kit = policy_kit(tiny_rgbd, frameskip=1, dtype="float32", teacher_dtype="float32")
     batch = kit.batch(CLIPS)
     assert not batch[f"{RGB_KEY}_is_pad"].any() and not batch[f"{DEPTH_KEY}_is_pad"].any()
     kit.policy.train()

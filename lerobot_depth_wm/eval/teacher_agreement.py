@@ -81,7 +81,8 @@ def encode_as_in_training(policy, rgb: torch.Tensor, teacher: torch.Tensor, stat
     normalised separately; the running statistics are not used): `stats` = {"rgb": (mean, var), "teacher":
     (mean, var)} of BatchNorm's input, or None to take them from these n frames (one BatchNorm batch: the
     large-batch limit of training's). Pass the statistics of the training data to encode held-out frames as
-    the trained model's batches were. The encoder treats frames one by one and runs in chunks.
+    the trained model's batches were. The encoder treats frames one by one and runs in chunks, in float32 whatever
+    precision the model trained in (a bf16-trained model's training-side latents differ by bf16's rounding).
     """
     was_training = policy.training
     policy.eval()
