@@ -4,7 +4,7 @@
 setup:
 	@bash scripts/setup.sh
 
-demo: setup          ## the whole system on built-in data -> outputs/demo/report.md (~21 min on 2 cores with native bf16, 1-1.5 h without: docs/results_demo.md)
+demo: setup          ## the whole system on built-in data -> outputs/demo/report.md (21-23 min on 2 cores with native bf16, 1-1.5 h without: docs/results_demo.md)
 	.venv/bin/depth-wm demo
 
 demo-quick: setup    ## 4-minute smoke run of the demo (learns nothing)
